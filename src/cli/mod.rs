@@ -1,0 +1,86 @@
+//! Command-line arguments (clap derive) and the commands they run. Errors surface through anyhow
+//! with the library's messages (file, key, problem) and a non-zero exit.
+
+mod line;
+mod simulate;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "ssa-drl",
+    version,
+    about = "Safe DRL (SSA-DRL) for urban-rail train control"
+)]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Inspect a line file.
+    Line {
+        #[command(subcommand)]
+        command: line::LineCommand,
+    },
+    /// Run one episode with a fixed policy and write its trajectory to Parquet.
+    Simulate(simulate::SimulateArgs),
+    /// Micro-benchmarks: median and p99 per measurement (topics: env).
+    Bench {
+        /// What to measure.
+        topic: String,
+    },
+}
+
+/// `--line FILE`, shared by every command that reads a line.
+#[derive(Debug, clap::Args)]
+pub struct LineArg {
+    /// Line file (default: the shipped pipelines/lines/chengdu-line17.toml, compiled in).
+    #[arg(long, value_name = "FILE")]
+    line: Option<PathBuf>,
+}
+
+impl LineArg {
+    pub fn load(&self) -> anyhow::Result<ssa_drl::line::Line> {
+        Ok(match &self.line {
+            Some(path) => ssa_drl::line::Line::load(path)?,
+            None => ssa_drl::line::Line::shipped(),
+        })
+    }
+}
+
+pub fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(args) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<ExitCode> {
+    match args.command {
+        Command::Line { command } => line::run(command),
+        Command::Simulate(args) => simulate::run(args),
+        Command::Bench { topic } => bench(&topic),
+    }
+}
+
+fn bench(topic: &str) -> anyhow::Result<ExitCode> {
+    let Some(measurements) = ssa_drl::bench::run_topic(topic) else {
+        anyhow::bail!(
+            "unknown bench topic `{topic}` (topics: {})",
+            ssa_drl::bench::TOPICS.join(", ")
+        );
+    };
+    for m in measurements {
+        println!("{m}");
+    }
+    Ok(ExitCode::SUCCESS)
+}

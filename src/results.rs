@@ -1,0 +1,200 @@
+//! Writing result tables as Parquet (arrow + parquet crates): zstd, dictionary-encoded strings,
+//! an explicit schema, key-value provenance metadata, and atomic replacement (temp file in the
+//! same directory, fsync, rename, fsync of the directory) so a crash never leaves a truncated
+//! file. Only this module writes result files.
+
+use std::fs::{self, File};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow_array::types::Int32Type;
+use arrow_array::{
+    ArrayRef, BooleanArray, DictionaryArray, Float64Array, RecordBatch, StringArray, UInt32Array,
+};
+use arrow_schema::{Field, Schema};
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::metadata::KeyValue;
+use parquet::file::properties::WriterProperties;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ResultsError {
+    #[error("{file}: {action}: {source}")]
+    Io {
+        file: PathBuf,
+        action: &'static str,
+        source: std::io::Error,
+    },
+    #[error("{file}: writing Parquet: {source}")]
+    Parquet {
+        file: PathBuf,
+        source: parquet::errors::ParquetError,
+    },
+    #[error("building the {table} table: {source}")]
+    Arrow {
+        table: String,
+        source: arrow_schema::ArrowError,
+    },
+}
+
+/// Builds a record batch column by column, each with an explicit type (and unit in its name).
+#[derive(Default)]
+pub struct Columns {
+    fields: Vec<Field>,
+    arrays: Vec<ArrayRef>,
+}
+
+impl Columns {
+    pub fn new() -> Columns {
+        Columns::default()
+    }
+
+    fn push(mut self, name: &str, array: ArrayRef) -> Columns {
+        self.fields
+            .push(Field::new(name, array.data_type().clone(), false));
+        self.arrays.push(array);
+        self
+    }
+
+    pub fn f64(self, name: &str, values: impl IntoIterator<Item = f64>) -> Columns {
+        self.push(name, Arc::new(Float64Array::from_iter_values(values)))
+    }
+
+    pub fn u32(self, name: &str, values: impl IntoIterator<Item = u32>) -> Columns {
+        self.push(name, Arc::new(UInt32Array::from_iter_values(values)))
+    }
+
+    pub fn bool(self, name: &str, values: impl IntoIterator<Item = bool>) -> Columns {
+        let values: Vec<bool> = values.into_iter().collect();
+        self.push(name, Arc::new(BooleanArray::from(values)))
+    }
+
+    /// A dictionary-encoded string column (few distinct values, e.g. modes or section ids).
+    pub fn dict<'a>(self, name: &str, values: impl IntoIterator<Item = &'a str>) -> Columns {
+        let array: DictionaryArray<Int32Type> = values.into_iter().collect();
+        self.push(name, Arc::new(array))
+    }
+
+    /// A plain string column.
+    pub fn string<'a>(self, name: &str, values: impl IntoIterator<Item = &'a str>) -> Columns {
+        let values: Vec<&str> = values.into_iter().collect();
+        self.push(name, Arc::new(StringArray::from(values)))
+    }
+
+    pub fn into_batch(self, table: &str) -> Result<RecordBatch, ResultsError> {
+        RecordBatch::try_new(Arc::new(Schema::new(self.fields)), self.arrays).map_err(|source| {
+            ResultsError::Arrow {
+                table: table.to_string(),
+                source,
+            }
+        })
+    }
+}
+
+/// Writes `batch` to `path` atomically, with `metadata` as the file's key-value metadata.
+pub fn write_parquet_atomic(
+    path: &Path,
+    batch: &RecordBatch,
+    metadata: &[(String, String)],
+) -> Result<(), ResultsError> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let io = |action: &'static str| {
+        let file = path.to_path_buf();
+        move |source| ResultsError::Io {
+            file,
+            action,
+            source,
+        }
+    };
+    fs::create_dir_all(dir).map_err(io("creating its directory"))?;
+    let file_name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out.parquet".into());
+    let tmp = dir.join(format!(".{file_name}.tmp-{}", std::process::id()));
+    let result = write_to(&tmp, batch, metadata).and_then(|()| {
+        fs::rename(&tmp, path).map_err(io("renaming the finished file into place"))?;
+        // Make the rename itself durable.
+        File::open(dir)
+            .and_then(|d| d.sync_all())
+            .map_err(io("syncing its directory"))
+    });
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn write_to(
+    tmp: &Path,
+    batch: &RecordBatch,
+    metadata: &[(String, String)],
+) -> Result<(), ResultsError> {
+    let parquet_err = |source| ResultsError::Parquet {
+        file: tmp.to_path_buf(),
+        source,
+    };
+    let file = File::create(tmp).map_err(|source| ResultsError::Io {
+        file: tmp.to_path_buf(),
+        action: "creating a temporary file",
+        source,
+    })?;
+    let props = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(
+            ZstdLevel::try_new(3).expect("3 is a valid zstd level"),
+        ))
+        .set_dictionary_enabled(true)
+        .set_key_value_metadata(Some(
+            metadata
+                .iter()
+                .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
+                .collect(),
+        ))
+        .build();
+    let mut writer =
+        ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(parquet_err)?;
+    writer.write(batch).map_err(parquet_err)?;
+    let file = writer.into_inner().map_err(parquet_err)?;
+    file.sync_all().map_err(|source| ResultsError::Io {
+        file: tmp.to_path_buf(),
+        action: "syncing",
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+
+    #[test]
+    fn writes_a_readable_file_with_metadata_and_no_leftovers() {
+        let dir = std::env::temp_dir().join(format!("ssa-drl-results-{}", std::process::id()));
+        let path = dir.join("t.parquet");
+        let batch = Columns::new()
+            .u32("step", [0, 1, 2])
+            .f64("speed_mps", [0.0, 1.5, 3.0])
+            .dict("mode", ["traction", "traction", "coasting"])
+            .bool("overspeed", [false, false, true])
+            .into_batch("t")
+            .unwrap();
+        write_parquet_atomic(&path, &batch, &[("section".into(), "up-1".into())]).unwrap();
+        let reader = SerializedFileReader::new(File::open(&path).unwrap()).unwrap();
+        let meta = reader.metadata().file_metadata();
+        assert_eq!(meta.num_rows(), 3);
+        let kv = meta.key_value_metadata().unwrap();
+        assert!(kv
+            .iter()
+            .any(|k| k.key == "section" && k.value.as_deref() == Some("up-1")));
+        let leftovers: Vec<_> = fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+            .collect();
+        assert!(leftovers.is_empty());
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,129 @@
+//! The command line end to end: the binary's output, exit codes and files.
+
+use std::fs::File;
+use std::process::Command;
+
+use parquet::file::reader::{FileReader, SerializedFileReader};
+
+fn ssa_drl(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_ssa-drl"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("ssa-drl-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn line_check_reports_up7_infeasible_and_the_alternative() {
+    let out = ssa_drl(&["line", "check"]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(
+        text.lines()
+            .filter(|l| l.starts_with("up-") || l.starts_with("down-"))
+            .count(),
+        16
+    );
+    let up7 = text.lines().find(|l| l.starts_with("up-7")).unwrap();
+    assert!(
+        up7.contains("105.129") && up7.contains("infeasible") && up7.contains("138.319"),
+        "{up7}"
+    );
+    let up3 = text.lines().find(|l| l.starts_with("up-3")).unwrap();
+    assert!(!up3.contains("infeasible"), "{up3}");
+}
+
+#[test]
+fn line_check_rejects_a_bad_file_with_its_name_and_key() {
+    let dir = temp_dir("badline");
+    let path = dir.join("broken.toml");
+    let text = include_str!("../pipelines/lines/chengdu-line17.toml").replacen(
+        "[1508, 3.25], [1808, 29], [2788, 0]]",
+        "[1508, 3.25], [2808, 29], [2788, 0]]",
+        1,
+    );
+    std::fs::write(&path, text).unwrap();
+    let out = ssa_drl(&["line", "check", "--line", path.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains("broken.toml") && err.contains("section up-7: gradient_permille"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty(), "nothing is printed before the error");
+}
+
+#[test]
+fn simulate_writes_one_row_per_step_with_provenance() {
+    let dir = temp_dir("simulate");
+    let path = dir.join("traj.parquet");
+    let out = ssa_drl(&[
+        "simulate",
+        "--section",
+        "up-3",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("overspeed_steps=0") && text.contains("stopped=true"),
+        "{text}"
+    );
+    let reader = SerializedFileReader::new(File::open(&path).unwrap()).unwrap();
+    let meta = reader.metadata().file_metadata();
+    assert_eq!(meta.num_rows(), 165, "up-3 has the paper's 165 steps");
+    let kv = meta.key_value_metadata().unwrap();
+    let get = |k: &str| kv.iter().find(|e| e.key == k).and_then(|e| e.value.clone());
+    assert_eq!(get("ssa_drl.section").as_deref(), Some("up-3"));
+    assert_eq!(get("ssa_drl.policy").as_deref(), Some("flat-out"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn simulate_switching_profile_and_unknown_section() {
+    let dir = temp_dir("switching");
+    let path = dir.join("sw.parquet");
+    let out = ssa_drl(&[
+        "simulate",
+        "--section",
+        "down-4",
+        "--policy",
+        "switching:900",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    assert!(path.exists());
+    let bad = ssa_drl(&[
+        "simulate",
+        "--section",
+        "up-9",
+        "--out",
+        dir.join("x.parquet").to_str().unwrap(),
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8(bad.stderr)
+        .unwrap()
+        .contains("unknown section `up-9`"));
+    assert!(!dir.join("x.parquet").exists(), "no output on error");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn unknown_bench_topic_is_an_error() {
+    let out = ssa_drl(&["bench", "warp"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8(out.stderr)
+        .unwrap()
+        .contains("topics: env"));
+}
