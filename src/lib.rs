@@ -12,6 +12,7 @@
 pub mod bench;
 pub mod env;
 pub mod episode;
+pub mod imitation;
 pub mod line;
 pub mod policy;
 pub mod reference;

@@ -1,0 +1,605 @@
+//! The additional actor of section III.C: the best-trajectory buffer D-hat (eq. 19), behaviour
+//! cloning of the additional policy mu-hat on whole trajectories from it (eq. 20), and the rule that
+//! deploys mu-hat once it imitates every kept trajectory to within epsilon-hat.
+//!
+//! Why: the FIFO replay buffer D holds scattered transitions, and the shield keeps correcting the
+//! actor forever. D-hat keeps the `N-hat` whole episodes with the highest return ("best in, worst
+//! out"); their executed actions are all shielded, so a policy that imitates them learns the
+//! self-protection the shield would otherwise supply, and fewer corrections are needed at execution
+//! (which still runs behind the shield and the tree).
+//!
+//! The network is not here: [`ImitationActor`] is what an MLP (issue 7's `nn`) implements, with
+//! any structure that shares the actor's input and output. Randomness comes only from the caller's
+//! RNG.
+//!
+//! Choices the paper leaves open, made here: `N-hat` and `epsilon-hat` have no published values
+//! (defaults 20 and 0.01 below, configurable); an episode enters a full D-hat only when its return
+//! is strictly higher than the worst kept one (Algorithm 2 writes `>=`; on a tie the incumbent
+//! stays, so a plateau of equal returns does not churn the buffer); a minibatch holds distinct
+//! trajectories (`|B-hat| <= N-hat`); deployment needs at least `deploy_min_trajectories` kept.
+
+use serde::Deserialize;
+
+/// An actor that maps a batch of observations to actions and can be trained by regression: what
+/// the additional policy mu-hat needs from a neural network.
+pub trait ImitationActor {
+    /// Width of one observation row.
+    fn obs_dim(&self) -> usize;
+    /// Appends one action per row of `obs` (row-major, `obs_dim` values per row) to `out`.
+    fn act_batch(&mut self, obs: &[f32], out: &mut Vec<f32>);
+    /// One gradient step at learning rate `lr` on the mean squared error between `targets` (one per
+    /// row) and the actor's actions for `obs` (eq. 20); returns that error before the step.
+    fn fit_batch(&mut self, obs: &[f32], targets: &[f32], lr: f32) -> f32;
+}
+
+/// One finished episode as D-hat keeps it: `tr = [s_t, a_t, r_t]` (eq. 19), observations as the
+/// actor sees them, the executed (shielded) actions, and the rewards.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    obs_dim: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f64>,
+    return_: f64,
+    /// The training episode it came from (for logs and plots).
+    pub episode: u64,
+}
+
+impl Trajectory {
+    pub fn new(obs_dim: usize, episode: u64) -> Trajectory {
+        Trajectory {
+            obs_dim,
+            obs: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            return_: 0.0,
+            episode,
+        }
+    }
+
+    /// Appends step `t`: the observation, the executed action and its reward.
+    pub fn push(&mut self, obs: &[f32], action: f32, reward: f64) {
+        assert_eq!(obs.len(), self.obs_dim, "observation width");
+        self.obs.extend_from_slice(obs);
+        self.actions.push(action);
+        self.rewards.push(reward);
+        self.return_ += reward;
+    }
+
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Row-major observations, `obs_dim` per step.
+    pub fn obs(&self) -> &[f32] {
+        &self.obs
+    }
+
+    pub fn actions(&self) -> &[f32] {
+        &self.actions
+    }
+
+    pub fn rewards(&self) -> &[f64] {
+        &self.rewards
+    }
+
+    /// The episode's return: the sum of its rewards.
+    pub fn return_(&self) -> f64 {
+        self.return_
+    }
+}
+
+/// Additional-actor settings as written in a pipeline (all optional).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImitationSettings {
+    /// `N-hat`: whole trajectories D-hat keeps (no published value).
+    pub capacity: u32,
+    /// `|B-hat|`: trajectories per behaviour-cloning minibatch (table1: 10).
+    pub batch_trajectories: u32,
+    /// mu-hat's learning rate as a multiple of the actor's (section IV: five times).
+    pub lr_factor: f32,
+    /// `epsilon-hat`: mu-hat is deployed once its mean squared action error on every kept
+    /// trajectory is below this (no published value; 0.01 = an RMS error of 0.1 in action units).
+    pub epsilon_hat: f64,
+    /// Trajectories D-hat must hold before mu-hat can be deployed.
+    pub deploy_min_trajectories: u32,
+}
+
+impl Default for ImitationSettings {
+    fn default() -> Self {
+        ImitationSettings {
+            capacity: 20,
+            batch_trajectories: 10,
+            lr_factor: 5.0,
+            epsilon_hat: 0.01,
+            deploy_min_trajectories: 10,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ImitationError {
+    #[error("imitation: {key}: {problem}")]
+    Config { key: &'static str, problem: String },
+}
+
+/// Validated additional-actor settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImitationConfig {
+    capacity: usize,
+    batch_trajectories: usize,
+    lr_factor: f32,
+    epsilon_hat: f64,
+    deploy_min_trajectories: usize,
+}
+
+impl ImitationConfig {
+    pub fn new(s: &ImitationSettings) -> Result<ImitationConfig, ImitationError> {
+        let bad = |key, problem: String| Err(ImitationError::Config { key, problem });
+        if s.capacity == 0 {
+            return bad("capacity", "must be at least 1".into());
+        }
+        if s.batch_trajectories == 0 || s.batch_trajectories > s.capacity {
+            return bad(
+                "batch_trajectories",
+                format!(
+                    "{} must lie in 1..=capacity ({})",
+                    s.batch_trajectories, s.capacity
+                ),
+            );
+        }
+        if !(s.lr_factor.is_finite() && s.lr_factor > 0.0) {
+            return bad("lr_factor", format!("{} must be positive", s.lr_factor));
+        }
+        if !(s.epsilon_hat.is_finite() && s.epsilon_hat > 0.0) {
+            return bad("epsilon_hat", format!("{} must be positive", s.epsilon_hat));
+        }
+        if s.deploy_min_trajectories == 0 || s.deploy_min_trajectories > s.capacity {
+            return bad(
+                "deploy_min_trajectories",
+                format!(
+                    "{} must lie in 1..=capacity ({})",
+                    s.deploy_min_trajectories, s.capacity
+                ),
+            );
+        }
+        Ok(ImitationConfig {
+            capacity: s.capacity as usize,
+            batch_trajectories: s.batch_trajectories as usize,
+            lr_factor: s.lr_factor,
+            epsilon_hat: s.epsilon_hat,
+            deploy_min_trajectories: s.deploy_min_trajectories as usize,
+        })
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    pub fn batch_trajectories(&self) -> usize {
+        self.batch_trajectories
+    }
+
+    pub fn epsilon_hat(&self) -> f64 {
+        self.epsilon_hat
+    }
+
+    pub fn deploy_min_trajectories(&self) -> usize {
+        self.deploy_min_trajectories
+    }
+
+    /// mu-hat's learning rate for an actor trained at `actor_lr`.
+    pub fn lr(&self, actor_lr: f32) -> f32 {
+        self.lr_factor * actor_lr
+    }
+}
+
+impl Default for ImitationConfig {
+    fn default() -> Self {
+        ImitationConfig::new(&ImitationSettings::default()).expect("defaults are valid")
+    }
+}
+
+/// What [`BestTrajectories::offer`] did with an episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Admission {
+    /// Kept; `evicted` is the return of the worst trajectory it displaced, if the buffer was full.
+    Kept { evicted: Option<f64> },
+    /// Not better than the worst kept trajectory of a full buffer.
+    Rejected,
+}
+
+/// D-hat (eq. 19): the `N-hat` whole trajectories with the highest returns, best first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BestTrajectories {
+    capacity: usize,
+    /// Sorted by return, highest first; equal returns in order of arrival.
+    kept: Vec<Trajectory>,
+}
+
+impl BestTrajectories {
+    pub fn new(config: &ImitationConfig) -> BestTrajectories {
+        BestTrajectories {
+            capacity: config.capacity,
+            kept: Vec::with_capacity(config.capacity + 1),
+        }
+    }
+
+    /// Best in, worst out: keeps `tr` while the buffer is not full, or when its return beats the
+    /// worst kept one (which then leaves). Empty trajectories are rejected.
+    pub fn offer(&mut self, tr: Trajectory) -> Admission {
+        if tr.is_empty() || !tr.return_.is_finite() {
+            return Admission::Rejected;
+        }
+        let full = self.kept.len() == self.capacity;
+        if full && self.worst_return().is_some_and(|w| tr.return_ <= w) {
+            return Admission::Rejected;
+        }
+        let at = self.kept.partition_point(|k| k.return_ >= tr.return_);
+        self.kept.insert(at, tr);
+        let evicted = full.then(|| self.kept.pop().expect("non-empty").return_);
+        Admission::Kept { evicted }
+    }
+
+    pub fn len(&self) -> usize {
+        self.kept.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.kept.is_empty()
+    }
+
+    pub fn is_full(&self) -> bool {
+        self.kept.len() == self.capacity
+    }
+
+    /// The kept trajectories, highest return first.
+    pub fn trajectories(&self) -> &[Trajectory] {
+        &self.kept
+    }
+
+    pub fn worst_return(&self) -> Option<f64> {
+        self.kept.last().map(Trajectory::return_)
+    }
+
+    pub fn best_return(&self) -> Option<f64> {
+        self.kept.first().map(Trajectory::return_)
+    }
+
+    /// `B-hat`: `min(n, len)` distinct kept trajectories, uniformly at random (partial
+    /// Fisher-Yates), in draw order.
+    pub fn sample<R: rand_core::Rng + ?Sized>(&self, n: usize, rng: &mut R) -> Vec<&Trajectory> {
+        let mut idx: Vec<usize> = (0..self.kept.len()).collect();
+        let n = n.min(idx.len());
+        for i in 0..n {
+            let j = i + below(rng, idx.len() - i);
+            idx.swap(i, j);
+        }
+        idx[..n].iter().map(|&i| &self.kept[i]).collect()
+    }
+}
+
+/// A uniform index in `0..n` (multiply-shift; its bias, below n / 2^64, is immaterial here).
+fn below<R: rand_core::Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
+    ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
+}
+
+/// Stacks whole trajectories into one regression batch: (observations row-major, actions).
+pub fn stack(trajectories: &[&Trajectory]) -> (Vec<f32>, Vec<f32>) {
+    let rows: usize = trajectories.iter().map(|t| t.len()).sum();
+    let width = trajectories.first().map_or(0, |t| t.obs_dim);
+    let mut obs = Vec::with_capacity(rows * width);
+    let mut actions = Vec::with_capacity(rows);
+    for t in trajectories {
+        obs.extend_from_slice(&t.obs);
+        actions.extend_from_slice(&t.actions);
+    }
+    (obs, actions)
+}
+
+/// One behaviour-cloning update of mu-hat (Algorithm 2's "update additional policy"): sample
+/// `B-hat` of whole trajectories from D-hat, then one gradient step on eq. (20),
+/// `(1/|B-hat|) sum (a_t - mu-hat(s_t))^2` over all their steps, at `lr_factor x actor_lr`.
+/// Returns the loss before the step, or `None` while D-hat is empty.
+pub fn bc_update<A, R>(
+    actor: &mut A,
+    buffer: &BestTrajectories,
+    config: &ImitationConfig,
+    actor_lr: f32,
+    rng: &mut R,
+) -> Option<f32>
+where
+    A: ImitationActor + ?Sized,
+    R: rand_core::Rng + ?Sized,
+{
+    if buffer.is_empty() {
+        return None;
+    }
+    let batch = buffer.sample(config.batch_trajectories, rng);
+    assert_eq!(actor.obs_dim(), batch[0].obs_dim, "mu-hat's input width");
+    let (obs, targets) = stack(&batch);
+    Some(actor.fit_batch(&obs, &targets, config.lr(actor_lr)))
+}
+
+/// The imitation error of each kept trajectory, `E[|a_t - mu-hat(s_t)|^2]` over its steps, in
+/// D-hat's order (highest return first).
+pub fn imitation_errors<A: ImitationActor + ?Sized>(
+    actor: &mut A,
+    buffer: &BestTrajectories,
+) -> Vec<f64> {
+    let mut predicted = Vec::new();
+    buffer
+        .trajectories()
+        .iter()
+        .map(|t| {
+            assert_eq!(actor.obs_dim(), t.obs_dim, "mu-hat's input width");
+            predicted.clear();
+            actor.act_batch(&t.obs, &mut predicted);
+            let sum: f64 = predicted
+                .iter()
+                .zip(&t.actions)
+                .map(|(&p, &a)| f64::from(a - p).powi(2))
+                .sum();
+            sum / t.len() as f64
+        })
+        .collect()
+}
+
+/// The deployment check and the numbers behind it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeploymentCheck {
+    /// Per kept trajectory, highest return first.
+    pub errors: Vec<f64>,
+    /// The largest of `errors` (`None` for an empty buffer).
+    pub max_error: Option<f64>,
+    /// mu-hat becomes the deployed policy.
+    pub deploy: bool,
+}
+
+/// Section III.C's rule: mu-hat replaces the actor as the deployed policy when, for every kept
+/// trajectory, `E[|a - mu-hat(s)|^2] < epsilon-hat`, and D-hat holds at least
+/// `deploy_min_trajectories` of them. Execution still runs behind the shield and the tree.
+pub fn deployment_check(errors: Vec<f64>, config: &ImitationConfig) -> DeploymentCheck {
+    let max_error = errors.iter().copied().reduce(f64::max);
+    let deploy = errors.len() >= config.deploy_min_trajectories
+        && errors.iter().all(|&e| e < config.epsilon_hat);
+    DeploymentCheck {
+        errors,
+        max_error,
+        deploy,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_chacha::ChaCha8Rng;
+    use rand_core::SeedableRng;
+
+    fn config(capacity: u32, batch: u32, min: u32) -> ImitationConfig {
+        ImitationConfig::new(&ImitationSettings {
+            capacity,
+            batch_trajectories: batch,
+            deploy_min_trajectories: min,
+            ..ImitationSettings::default()
+        })
+        .unwrap()
+    }
+
+    /// A trajectory of `len` steps whose rewards sum to `ret`, with obs (i, 1) and action `f(obs)`.
+    fn trajectory(episode: u64, ret: f64, len: usize, f: impl Fn(&[f32]) -> f32) -> Trajectory {
+        let mut t = Trajectory::new(2, episode);
+        for i in 0..len {
+            let obs = [i as f32 / len as f32, 1.0];
+            t.push(&obs, f(&obs), ret / len as f64);
+        }
+        t
+    }
+
+    /// a = w . obs (obs carries a constant 1, so the bias is w[1]), trained by gradient descent.
+    struct Linear {
+        w: [f32; 2],
+    }
+
+    impl ImitationActor for Linear {
+        fn obs_dim(&self) -> usize {
+            2
+        }
+
+        fn act_batch(&mut self, obs: &[f32], out: &mut Vec<f32>) {
+            out.extend(obs.chunks(2).map(|x| self.w[0] * x[0] + self.w[1] * x[1]));
+        }
+
+        fn fit_batch(&mut self, obs: &[f32], targets: &[f32], lr: f32) -> f32 {
+            let n = targets.len() as f32;
+            let (mut loss, mut grad) = (0.0, [0.0f32; 2]);
+            for (x, &y) in obs.chunks(2).zip(targets) {
+                let e = self.w[0] * x[0] + self.w[1] * x[1] - y;
+                loss += e * e / n;
+                grad[0] += 2.0 * e * x[0] / n;
+                grad[1] += 2.0 * e * x[1] / n;
+            }
+            self.w[0] -= lr * grad[0];
+            self.w[1] -= lr * grad[1];
+            loss
+        }
+    }
+
+    #[test]
+    fn best_in_worst_out() {
+        let mut d = BestTrajectories::new(&config(3, 1, 1));
+        let target = |_: &[f32]| 0.0;
+        for (e, r) in [(0, -50.0), (1, -20.0), (2, -80.0)] {
+            assert_eq!(
+                d.offer(trajectory(e, r, 4, target)),
+                Admission::Kept { evicted: None }
+            );
+        }
+        assert!(d.is_full());
+        assert_eq!(d.worst_return(), Some(-80.0));
+        // Worse than or equal to the worst: stays out.
+        assert_eq!(d.offer(trajectory(3, -90.0, 4, target)), Admission::Rejected);
+        assert_eq!(d.offer(trajectory(4, -80.0, 4, target)), Admission::Rejected);
+        // Better than the worst: enters, the worst leaves.
+        assert_eq!(
+            d.offer(trajectory(5, -30.0, 4, target)),
+            Admission::Kept {
+                evicted: Some(-80.0)
+            }
+        );
+        let kept: Vec<(u64, f64)> = d
+            .trajectories()
+            .iter()
+            .map(|t| (t.episode, t.return_()))
+            .collect();
+        assert_eq!(kept, [(1, -20.0), (5, -30.0), (0, -50.0)]);
+        assert_eq!(d.best_return(), Some(-20.0));
+        assert_eq!(
+            d.offer(Trajectory::new(2, 6)),
+            Admission::Rejected,
+            "empty trajectories are not episodes"
+        );
+    }
+
+    #[test]
+    fn the_buffer_keeps_the_top_returns_of_any_stream() {
+        let mut d = BestTrajectories::new(&config(5, 1, 1));
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut all = Vec::new();
+        for e in 0..200 {
+            let r = -(below(&mut rng, 10_000) as f64);
+            all.push(r);
+            d.offer(trajectory(e, r, 3, |_| 0.0));
+        }
+        all.sort_by(|a, b| b.total_cmp(a));
+        let kept: Vec<f64> = d.trajectories().iter().map(Trajectory::return_).collect();
+        assert_eq!(kept, all[..5]);
+    }
+
+    #[test]
+    fn minibatches_are_distinct_whole_trajectories_and_seeded() {
+        let mut d = BestTrajectories::new(&config(20, 10, 1));
+        for e in 0..15 {
+            d.offer(trajectory(e, -(e as f64), 2 + e as usize, |_| 0.0));
+        }
+        let draw = |seed| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            d.sample(10, &mut rng)
+                .iter()
+                .map(|t| t.episode)
+                .collect::<Vec<_>>()
+        };
+        let a = draw(1);
+        assert_eq!(a.len(), 10);
+        let mut unique = a.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), 10);
+        assert_eq!(a, draw(1));
+        assert_ne!(a, draw(2));
+        // Fewer kept than asked: every one, once.
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        assert_eq!(d.sample(40, &mut rng).len(), 15);
+        // Stacking keeps every step of every trajectory.
+        let batch = d.sample(3, &mut rng);
+        let (obs, actions) = stack(&batch);
+        let steps: usize = batch.iter().map(|t| t.len()).sum();
+        assert_eq!((obs.len(), actions.len()), (2 * steps, steps));
+    }
+
+    #[test]
+    fn cloning_drives_the_error_below_epsilon_and_then_deploys() {
+        let c = config(12, 10, 10);
+        let target = |x: &[f32]| 0.8 * x[0] - 0.3;
+        let mut d = BestTrajectories::new(&c);
+        for e in 0..12 {
+            d.offer(trajectory(e, -(e as f64), 20, target));
+        }
+        let mut actor = Linear { w: [0.0, 0.0] };
+        let before = deployment_check(imitation_errors(&mut actor, &d), &c);
+        assert!(!before.deploy);
+        assert!(before.max_error.unwrap() > c.epsilon_hat());
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let first = bc_update(&mut actor, &d, &c, 0.1, &mut rng).unwrap();
+        let mut last = first;
+        for _ in 0..400 {
+            last = bc_update(&mut actor, &d, &c, 0.1, &mut rng).unwrap();
+        }
+        assert!(last < first / 10.0, "loss {first} -> {last}");
+        let after = deployment_check(imitation_errors(&mut actor, &d), &c);
+        assert!(after.deploy, "errors {:?}", after.errors);
+        assert_eq!(after.errors.len(), 12);
+        // The same errors with too few kept trajectories do not deploy.
+        let few = deployment_check(after.errors[..9].to_vec(), &c);
+        assert!(!few.deploy);
+    }
+
+    #[test]
+    fn the_error_is_per_trajectory_mean_squared_action_error() {
+        let c = config(2, 1, 1);
+        let mut d = BestTrajectories::new(&c);
+        d.offer(trajectory(0, -1.0, 4, |_| 0.5));
+        d.offer(trajectory(1, -2.0, 2, |_| -1.0));
+        let mut zero = Linear { w: [0.0, 0.0] };
+        assert_eq!(imitation_errors(&mut zero, &d), [0.25, 1.0]);
+        let check = deployment_check(vec![0.25, 1.0], &c);
+        assert_eq!(check.max_error, Some(1.0));
+        let empty = BestTrajectories::new(&c);
+        assert_eq!(bc_update(&mut zero, &empty, &c, 0.1, &mut ChaCha8Rng::seed_from_u64(0)), None);
+        assert!(!deployment_check(Vec::new(), &c).deploy);
+    }
+
+    #[test]
+    fn bad_settings_name_their_key() {
+        let ok = ImitationSettings::default();
+        let cases = [
+            (ImitationSettings { capacity: 0, ..ok }, "capacity"),
+            (
+                ImitationSettings {
+                    batch_trajectories: 21,
+                    ..ok
+                },
+                "batch_trajectories",
+            ),
+            (
+                ImitationSettings {
+                    lr_factor: 0.0,
+                    ..ok
+                },
+                "lr_factor",
+            ),
+            (
+                ImitationSettings {
+                    epsilon_hat: f64::NAN,
+                    ..ok
+                },
+                "epsilon_hat",
+            ),
+            (
+                ImitationSettings {
+                    deploy_min_trajectories: 0,
+                    ..ok
+                },
+                "deploy_min_trajectories",
+            ),
+        ];
+        for (s, key) in cases {
+            match ImitationConfig::new(&s) {
+                Err(ImitationError::Config { key: k, .. }) => assert_eq!(k, key),
+                other => panic!("{key}: expected a config error, got {other:?}"),
+            }
+        }
+        assert!((ImitationConfig::default().lr(1e-5) - 5e-5).abs() < 1e-12);
+        assert!(toml::from_str::<ImitationSettings>("capacity = 30\nepsilon_hat = 0.02").is_ok());
+        assert!(toml::from_str::<ImitationSettings>("capacty = 30").is_err());
+    }
+}
