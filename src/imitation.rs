@@ -447,8 +447,14 @@ mod tests {
         assert!(d.is_full());
         assert_eq!(d.worst_return(), Some(-80.0));
         // Worse than or equal to the worst: stays out.
-        assert_eq!(d.offer(trajectory(3, -90.0, 4, target)), Admission::Rejected);
-        assert_eq!(d.offer(trajectory(4, -80.0, 4, target)), Admission::Rejected);
+        assert_eq!(
+            d.offer(trajectory(3, -90.0, 4, target)),
+            Admission::Rejected
+        );
+        assert_eq!(
+            d.offer(trajectory(4, -80.0, 4, target)),
+            Admission::Rejected
+        );
         // Better than the worst: enters, the worst leaves.
         assert_eq!(
             d.offer(trajectory(5, -30.0, 4, target)),
@@ -554,7 +560,16 @@ mod tests {
         let check = deployment_check(vec![0.25, 1.0], &c);
         assert_eq!(check.max_error, Some(1.0));
         let empty = BestTrajectories::new(&c);
-        assert_eq!(bc_update(&mut zero, &empty, &c, 0.1, &mut ChaCha8Rng::seed_from_u64(0)), None);
+        assert_eq!(
+            bc_update(
+                &mut zero,
+                &empty,
+                &c,
+                0.1,
+                &mut ChaCha8Rng::seed_from_u64(0)
+            ),
+            None
+        );
         assert!(!deployment_check(Vec::new(), &c).deploy);
     }
 

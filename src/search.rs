@@ -390,7 +390,7 @@ where
     // Eq. (12): argmax over the candidates' roots; ties to the first.
     let n_roots = request.candidates.len();
     let root_values: Vec<Option<f64>> = values[..n_roots].to_vec();
-    let (candidate, fallback) = match argmax(root_values.iter().map(|v| *v)) {
+    let (candidate, fallback) = match argmax(root_values.iter().copied()) {
         Some(m) => (m, false),
         None => {
             let one_step = nodes[..n_roots].iter().map(|n| n.safe.then_some(n.reward));
@@ -816,9 +816,12 @@ mod tests {
         assert_eq!((out.candidate, out.action, out.fallback), (1, 0.0, false));
         let tree = out.tree.unwrap();
         assert!(tree.nodes[0].safe && tree.nodes[0].pruned);
-        let children_of_braking: Vec<_> = tree.nodes.iter().filter(|n| n.parent == Some(0)).collect();
+        let children_of_braking: Vec<_> =
+            tree.nodes.iter().filter(|n| n.parent == Some(0)).collect();
         assert_eq!(children_of_braking.len(), 2);
-        assert!(children_of_braking.iter().all(|n| !n.safe && n.r_ex.is_none()));
+        assert!(children_of_braking
+            .iter()
+            .all(|n| !n.safe && n.r_ex.is_none()));
         assert_eq!((out.stats.rejected, out.stats.pruned), (2, 1));
     }
 
@@ -883,13 +886,17 @@ mod tests {
         .unwrap();
         let chosen = out.values[out.candidate].unwrap();
         assert!(out.values.iter().flatten().all(|&v| v <= chosen));
-        assert!(out.values[..out.candidate].iter().flatten().all(|&v| v < chosen));
+        assert!(out.values[..out.candidate]
+            .iter()
+            .flatten()
+            .all(|&v| v < chosen));
     }
 
     #[test]
     fn unsafe_actions_are_never_expanded_and_never_chosen() {
         let env = up4();
         let oracle = EnvelopeOracle { max_vel_mps: 17.0 };
+        let mut pruned = 0;
         for (k, seed) in [(6u32, 1u64), (16, 2), (30, 3)] {
             let s = state_at(&env, k, 16.0);
             let candidates: Vec<f64> = (0..=20).map(|i| f64::from(i) / 10.0 - 1.0).collect();
@@ -925,6 +932,35 @@ mod tests {
             }
             assert!(tree.nodes[out.candidate].safe);
             assert_eq!(out.action, candidates[out.candidate]);
+            assert_eq_11_holds(&tree, out.levels, 0.9);
+            pruned += out.stats.pruned;
+        }
+        assert!(pruned > 0, "the cases should exercise pruning");
+    }
+
+    /// Recomputes eq. (11) and the pruning rule from a recorded tree.
+    fn assert_eq_11_holds(tree: &TreeRecord, levels: u32, discount: f64) {
+        for (i, n) in tree.nodes.iter().enumerate() {
+            let kids: Vec<f64> = tree
+                .nodes
+                .iter()
+                .filter(|c| c.parent == Some(i as u32))
+                .filter_map(|c| c.r_ex)
+                .collect();
+            let expected = if !n.safe {
+                None
+            } else if n.episode_end || n.depth == levels {
+                Some(n.reward)
+            } else if kids.is_empty() {
+                None
+            } else {
+                Some(n.reward + discount * kids.iter().sum::<f64>() / kids.len() as f64)
+            };
+            match (n.r_ex, expected) {
+                (Some(a), Some(b)) => assert!((a - b).abs() < 1e-9, "node {i}: {a} vs {b}"),
+                (a, b) => assert_eq!(a, b, "node {i}"),
+            }
+            assert_eq!(n.pruned, n.r_ex.is_none());
         }
     }
 
@@ -984,9 +1020,19 @@ mod tests {
         let s = state_at(&env, 16, 15.0);
         let c = SearchConfig::default();
         let go = |p: &mut Fixed, a: &[f64]| {
-            search(&env, &c, &StaticLimitOracle, p, &mut rng(), &request(&s, (), a, 0))
+            search(
+                &env,
+                &c,
+                &StaticLimitOracle,
+                p,
+                &mut rng(),
+                &request(&s, (), a, 0),
+            )
         };
-        assert_eq!(go(&mut Fixed(vec![0.0]), &[]), Err(SearchError::NoCandidates));
+        assert_eq!(
+            go(&mut Fixed(vec![0.0]), &[]),
+            Err(SearchError::NoCandidates)
+        );
         struct Short;
         impl Proposer for Short {
             fn propose<R: rand_core::Rng + ?Sized>(
@@ -1000,8 +1046,19 @@ mod tests {
             }
         }
         assert!(matches!(
-            search(&env, &c, &StaticLimitOracle, &mut Short, &mut rng(), &request(&s, (), &[0.0], 0)),
-            Err(SearchError::ProposerContract { nodes: 1, width: 3, got: 1 })
+            search(
+                &env,
+                &c,
+                &StaticLimitOracle,
+                &mut Short,
+                &mut rng(),
+                &request(&s, (), &[0.0], 0)
+            ),
+            Err(SearchError::ProposerContract {
+                nodes: 1,
+                width: 3,
+                got: 1
+            })
         ));
         let strict = EnvelopeOracle { max_vel_mps: 0.5 };
         assert!(matches!(
