@@ -148,29 +148,24 @@ impl ImitationConfig {
         if s.capacity == 0 {
             return bad("capacity", "must be at least 1".into());
         }
-        if s.batch_trajectories == 0 || s.batch_trajectories > s.capacity {
-            return bad(
-                "batch_trajectories",
-                format!(
-                    "{} must lie in 1..=capacity ({})",
-                    s.batch_trajectories, s.capacity
-                ),
-            );
+        // Both counts are of kept trajectories: at least one, at most N-hat.
+        let counts = [
+            ("batch_trajectories", s.batch_trajectories),
+            ("deploy_min_trajectories", s.deploy_min_trajectories),
+        ];
+        for (key, n) in counts {
+            if n == 0 || n > s.capacity {
+                return bad(
+                    key,
+                    format!("{n} must lie in 1..=capacity ({})", s.capacity),
+                );
+            }
         }
         if !(s.lr_factor.is_finite() && s.lr_factor > 0.0) {
             return bad("lr_factor", format!("{} must be positive", s.lr_factor));
         }
         if !(s.epsilon_hat.is_finite() && s.epsilon_hat > 0.0) {
             return bad("epsilon_hat", format!("{} must be positive", s.epsilon_hat));
-        }
-        if s.deploy_min_trajectories == 0 || s.deploy_min_trajectories > s.capacity {
-            return bad(
-                "deploy_min_trajectories",
-                format!(
-                    "{} must lie in 1..=capacity ({})",
-                    s.deploy_min_trajectories, s.capacity
-                ),
-            );
         }
         Ok(ImitationConfig {
             capacity: s.capacity as usize,
