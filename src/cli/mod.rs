@@ -2,6 +2,7 @@
 //! with the library's messages (file, key, problem) and a non-zero exit.
 
 mod line;
+mod optimal;
 mod simulate;
 
 use std::path::PathBuf;
@@ -29,6 +30,8 @@ enum Command {
     },
     /// Run one episode with a fixed policy and write its trajectory to Parquet.
     Simulate(simulate::SimulateArgs),
+    /// Minimum-energy speed profiles by dynamic programming (the optimal-control baseline).
+    Optimal(optimal::OptimalArgs),
     /// Micro-benchmarks: median and p99 per measurement (topics: env).
     Bench {
         /// What to measure.
@@ -68,6 +71,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         Command::Line { command } => line::run(command),
         Command::Simulate(args) => simulate::run(args),
+        Command::Optimal(args) => optimal::run(args),
         Command::Bench { topic } => bench(&topic),
     }
 }

@@ -1,0 +1,217 @@
+//! `ssa-drl optimal`: the minimum-energy speed profile (dynamic programming) per section and
+//! variant, printed one line each; with `--section` and `--out` the trajectory goes to Parquet.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use rayon::prelude::*;
+use ssa_drl::env::EnvConfig;
+use ssa_drl::line::Section;
+use ssa_drl::optimal::{OptimalConfig, OptimalSolution, Solver, TimeLimit, Variant};
+use ssa_drl::results::write_parquet_atomic;
+use ssa_drl::trajectory::trajectory_batch;
+
+use super::LineArg;
+
+/// Extra running time (s) of the second row per section and variant.
+const EXTRA_TIME_S: f64 = 30.0;
+
+#[derive(Debug, clap::Args)]
+pub struct OptimalArgs {
+    /// Section id (up-1 ... down-8); default: all sixteen, in parallel.
+    #[arg(long)]
+    section: Option<String>,
+    /// Running-time limit (s); default: the scheduled time and the scheduled time + 30 s.
+    #[arg(long, value_name = "S")]
+    time: Option<f64>,
+    /// Variant whose trajectory `--out` writes: free | switching.
+    #[arg(long, default_value = "switching")]
+    variant: Variant,
+    /// Output Parquet file (one row per step); needs --section.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Distance step (m); default: the section's (the environment's).
+    #[arg(long, value_name = "M")]
+    dx: Option<f64>,
+    /// Speed grid spacing (m/s).
+    #[arg(long, value_name = "MPS", default_value_t = OptimalConfig::default().speed_step_mps)]
+    speed_step: f64,
+    /// Non-zero action levels per sign (action grid spacing 1 / levels).
+    #[arg(long, value_name = "N", default_value_t = OptimalConfig::default().action_levels_per_side)]
+    action_levels: u32,
+    /// Grid refinement study instead: dx and speed step halved, at the scheduled time.
+    #[arg(long, conflicts_with_all = ["out", "time"])]
+    refinement: bool,
+    #[command(flatten)]
+    line: LineArg,
+}
+
+pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
+    let line = args.line.load()?;
+    let sections: Vec<&Section> = match &args.section {
+        Some(id) => vec![line.section(id)?],
+        None => {
+            if args.out.is_some() {
+                anyhow::bail!("--out writes one section's trajectory: give --section too");
+            }
+            line.sections().iter().collect()
+        }
+    };
+    let config = OptimalConfig {
+        variant: args.variant,
+        time: TimeLimit::Scheduled { extra_s: 0.0 },
+        env: EnvConfig {
+            dx_m: args.dx,
+            ..EnvConfig::default()
+        },
+        speed_step_mps: args.speed_step,
+        action_levels_per_side: args.action_levels,
+    };
+    if args.refinement {
+        return refinement(&sections, line.vehicle(), &config);
+    }
+    let limits: Vec<TimeLimit> = match args.time {
+        Some(t) => vec![TimeLimit::Fixed(t)],
+        None => vec![
+            TimeLimit::Scheduled { extra_s: 0.0 },
+            TimeLimit::Scheduled {
+                extra_s: EXTRA_TIME_S,
+            },
+        ],
+    };
+    let start = Instant::now();
+    let results: Vec<Vec<OptimalSolution>> = sections
+        .par_iter()
+        .map(|section| -> anyhow::Result<Vec<OptimalSolution>> {
+            let solver = Solver::new(section, line.vehicle(), &config)?;
+            let mut out = Vec::new();
+            for variant in Variant::ALL {
+                for &limit in &limits {
+                    out.push(solver.solve(variant, limit)?);
+                }
+            }
+            Ok(out)
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let wall_s = start.elapsed().as_secs_f64();
+    for solution in results.iter().flatten() {
+        print_line(solution);
+    }
+    println!(
+        "solved {} profiles on {} sections in {wall_s:.2} s wall ({} rayon threads)",
+        results.iter().map(Vec::len).sum::<usize>(),
+        sections.len(),
+        rayon::current_num_threads()
+    );
+    if let Some(out) = &args.out {
+        let solution = results[0]
+            .iter()
+            .find(|s| s.variant == args.variant)
+            .expect("every variant was solved");
+        write_trajectory(out, solution, &line, &config)?;
+        println!("wrote {}", out.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_line(s: &OptimalSolution) {
+    let summary = &s.episode.summary;
+    println!(
+        "{} {} T={:.3} s achieved={:.3} s net={:.4} kWh traction={:.4} kWh regen={:.4} kWh overspeed_steps={} stopped={} lambda={:.3e} kWh/s passes={}",
+        s.section,
+        s.variant.as_str(),
+        s.time_limit_s.unwrap_or(f64::NAN),
+        s.running_time_s(),
+        s.energy_net_kwh(),
+        s.energy_traction_kwh(),
+        s.energy_regen_kwh(),
+        summary.overspeed_steps,
+        summary.stopped,
+        s.lambda_kwh_per_s,
+        s.passes
+    );
+}
+
+fn write_trajectory(
+    out: &std::path::Path,
+    solution: &OptimalSolution,
+    line: &ssa_drl::line::Line,
+    config: &OptimalConfig,
+) -> anyhow::Result<()> {
+    let policy = solution.variant.policy_name();
+    let batch = trajectory_batch(&solution.section, policy, &solution.episode.transitions)?;
+    let metadata = vec![
+        (
+            "ssa_drl.version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ),
+        ("ssa_drl.section".to_string(), solution.section.clone()),
+        ("ssa_drl.policy".to_string(), policy.to_string()),
+        (
+            "ssa_drl.line_file".to_string(),
+            line.source().display().to_string(),
+        ),
+        (
+            "ssa_drl.time_limit_s".to_string(),
+            solution.time_limit_s.unwrap_or(f64::NAN).to_string(),
+        ),
+        (
+            "ssa_drl.optimal.speed_step_mps".to_string(),
+            config.speed_step_mps.to_string(),
+        ),
+        (
+            "ssa_drl.optimal.action_levels_per_side".to_string(),
+            config.action_levels_per_side.to_string(),
+        ),
+        (
+            "ssa_drl.optimal.lambda_kwh_per_s".to_string(),
+            solution.lambda_kwh_per_s.to_string(),
+        ),
+    ];
+    write_parquet_atomic(out, &batch, &metadata)
+        .with_context(|| format!("writing the optimal trajectory of {}", solution.section))?;
+    Ok(())
+}
+
+/// Base grid against dx and speed step halved, at the scheduled time, both variants.
+fn refinement(
+    sections: &[&Section],
+    vehicle: &ssa_drl::vehicle::Vehicle,
+    config: &OptimalConfig,
+) -> anyhow::Result<ExitCode> {
+    let start = Instant::now();
+    let rows: Vec<Vec<String>> = sections
+        .par_iter()
+        .map(|section| -> anyhow::Result<Vec<String>> {
+            let (base, fine) = ssa_drl::optimal::refinement_pair(section, vehicle, config)?;
+            Ok(base
+                .iter()
+                .zip(&fine)
+                .map(|(b, f)| {
+                    format!(
+                        "{} {} T={:.3} s base net={:.4} kWh ({:.3} s) refined net={:.4} kWh ({:.3} s) change={:+.3} %",
+                        b.section,
+                        b.variant.as_str(),
+                        b.time_limit_s.unwrap_or(f64::NAN),
+                        b.energy_net_kwh(),
+                        b.running_time_s(),
+                        f.energy_net_kwh(),
+                        f.running_time_s(),
+                        100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_net_kwh()
+                    )
+                })
+                .collect())
+        })
+        .collect::<anyhow::Result<_>>()?;
+    for row in rows.iter().flatten() {
+        println!("{row}");
+    }
+    println!(
+        "refinement study of {} sections in {:.2} s wall",
+        sections.len(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,723 @@
+//! The optimal-control baseline: the minimum-energy speed profile of a section, by dynamic
+//! programming over (distance step, speed grid[, last mode]) on the environment itself.
+//!
+//! What no learned controller can beat: the least net energy (traction drawn minus regeneration
+//! fed back, kWh) the physics allows for a running time `T <= T_max`, starting and stopping at
+//! rest, never above a static limit. The DP uses exactly the environment's model and stepping:
+//! every transition is [`TrainEnv::transition`] from a grid speed, so the optimum is a policy the
+//! environment can run, and the reported numbers are the environment's replay of it.
+//!
+//! - State: step `k`, speed `v` on a uniform grid; with the shield's switching rule also the mode
+//!   of the previous step (no traction directly after braking or braking directly after traction,
+//!   a coasting step in between). Variant `free` has no such rule: the physics' limit.
+//! - Control: actions on a uniform grid of [-1, 1] (0 included, the only coasting action). On the
+//!   last step the train must stop exactly at the stopping point: the action is solved for, not
+//!   taken from the grid.
+//! - Time: a Lagrange multiplier `lambda` (kWh/s) prices running time; the DP minimises
+//!   `E_net + lambda T` and `lambda` is bisected (geometrically) to the smallest value whose
+//!   replayed time meets `T_max`. Each replay is a point of the lower convex hull of the (T, E)
+//!   frontier, so energy does not increase as the allowed time grows.
+//! - Successor speeds fall between grid points: the value function is interpolated linearly in
+//!   v^2 (v^2 is linear in distance under constant acceleration) and an interpolation touching an
+//!   infeasible grid point is infeasible (conservative near the limits).
+//! - The policy is the greedy one-step lookahead on the interpolated value function from the
+//!   *actual* (off-grid) state, replayed through [`run_episode`]; the solution carries that
+//!   episode, so its energy and time are the environment's own and its safety is checked by the
+//!   environment's overspeed flag.
+//!
+//! The transition table (cost, dt and successor of every grid speed and action) does not depend
+//! on `lambda`, the variant or the time, so one [`Solver`] per section serves every solve.
+
+use crate::env::{EnvConfig, EnvError, EnvState, Mode, TrainEnv};
+use crate::episode::{run_episode, Episode};
+use crate::line::Section;
+use crate::vehicle::Vehicle;
+
+/// Value of an infeasible state: finite so interpolation arithmetic never makes NaN.
+const INFEASIBLE: f64 = 1e30;
+/// Anything at or above this is infeasible (an interpolation weight of >= 1e-10 on INFEASIBLE).
+const FEASIBLE_BELOW: f64 = 1e20;
+/// Price of time (kWh/s) for the minimum-time objective: 1 kWh is worth 1 ms, so energy only
+/// breaks ties.
+const MINIMUM_TIME_LAMBDA: f64 = 1e3;
+/// Smallest price of time the bisection tries (kWh/s).
+const LAMBDA_FLOOR: f64 = 1e-7;
+/// Bisection stops when the replayed time is this close below the limit (s) ...
+const TIME_TOLERANCE_S: f64 = 0.01;
+/// ... or the bracket of lambda is this narrow (ratio) ...
+const LAMBDA_RATIO_TOLERANCE: f64 = 1e-7;
+/// ... or after this many DP passes.
+const MAX_BISECTIONS: u32 = 60;
+/// Stopping short of the stopping point (m) that still counts as arriving.
+pub const STOP_SHORT_TOLERANCE_M: f64 = 0.01;
+
+/// Which switching rule the DP respects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Variant {
+    /// Any action after any action: the physics' limit.
+    Free,
+    /// The shield's specification: traction and braking only via a coasting step.
+    Switching,
+}
+
+impl Variant {
+    pub const ALL: [Variant; 2] = [Variant::Free, Variant::Switching];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Variant::Free => "free",
+            Variant::Switching => "switching",
+        }
+    }
+
+    /// The policy name in result files.
+    pub fn policy_name(self) -> &'static str {
+        match self {
+            Variant::Free => "optimal-free",
+            Variant::Switching => "optimal-switching",
+        }
+    }
+
+    /// Whether a step in mode `next` may follow a step in mode `prev`.
+    #[inline]
+    pub fn allows(self, prev: Mode, next: Mode) -> bool {
+        match self {
+            Variant::Free => true,
+            Variant::Switching => !matches!(
+                (prev, next),
+                (Mode::Traction, Mode::Braking) | (Mode::Braking, Mode::Traction)
+            ),
+        }
+    }
+
+    /// Number of last-mode slots in the DP state.
+    fn mode_slots(self) -> usize {
+        match self {
+            Variant::Free => 1,
+            Variant::Switching => 3,
+        }
+    }
+
+    /// The value-function slot a state whose last step was in `mode` lives in.
+    #[inline]
+    fn slot(self, mode: Mode) -> usize {
+        match self {
+            Variant::Free => 0,
+            Variant::Switching => mode_index(mode),
+        }
+    }
+}
+
+impl std::str::FromStr for Variant {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "free" => Ok(Variant::Free),
+            "switching" => Ok(Variant::Switching),
+            _ => Err(format!("unknown variant `{s}`: use free or switching")),
+        }
+    }
+}
+
+#[inline]
+fn mode_index(mode: Mode) -> usize {
+    match mode {
+        Mode::Traction => 0,
+        Mode::Coasting => 1,
+        Mode::Braking => 2,
+    }
+}
+
+/// The running-time constraint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TimeLimit {
+    /// The environment's scheduled time (its `ScheduleChoice`) plus `extra_s` seconds.
+    Scheduled { extra_s: f64 },
+    /// A fixed limit (s).
+    Fixed(f64),
+    /// No energy objective: the fastest run (energy only breaks ties).
+    MinimumTime,
+}
+
+/// Grid and model settings of the DP.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimalConfig {
+    pub variant: Variant,
+    pub time: TimeLimit,
+    /// The environment the optimum must be achievable in (distance step, floor, schedule).
+    pub env: EnvConfig,
+    /// Speed grid spacing (m/s).
+    pub speed_step_mps: f64,
+    /// Non-zero action levels per sign: actions are `i / levels`, `i = -levels ..= levels`.
+    pub action_levels_per_side: u32,
+}
+
+impl Default for OptimalConfig {
+    fn default() -> Self {
+        OptimalConfig {
+            variant: Variant::Switching,
+            time: TimeLimit::Scheduled { extra_s: 0.0 },
+            env: EnvConfig::default(),
+            speed_step_mps: 0.05,
+            action_levels_per_side: 20,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OptimalError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error("section {section}: {key}: {problem}")]
+    Config {
+        section: String,
+        key: String,
+        problem: String,
+    },
+    #[error(
+        "section {section}: running time {limit_s:.3} s is below the fastest the DP can run \
+         ({fastest_s:.3} s)"
+    )]
+    Infeasible {
+        section: String,
+        limit_s: f64,
+        fastest_s: f64,
+    },
+    #[error("section {section}: the DP policy has no admissible action at step {step} (v = {vel_mps:.3} m/s)")]
+    Replay {
+        section: String,
+        step: u32,
+        vel_mps: f64,
+    },
+}
+
+/// An optimal profile: the action sequence and its replay in the environment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimalSolution {
+    pub section: String,
+    pub variant: Variant,
+    /// The running-time limit (s); `None` for the minimum-time objective.
+    pub time_limit_s: Option<f64>,
+    /// The price of time the bisection settled on (kWh/s).
+    pub lambda_kwh_per_s: f64,
+    /// One action per step; replaying them through `run_episode` gives `episode` exactly.
+    pub actions: Vec<f64>,
+    pub episode: Episode,
+    /// The DP's own estimate of `E_net + lambda T` at departure (interpolated values).
+    pub dp_objective: f64,
+    /// DP passes (backward sweep + replay) the bisection used.
+    pub passes: u32,
+}
+
+impl OptimalSolution {
+    pub fn running_time_s(&self) -> f64 {
+        self.episode.summary.running_time_s
+    }
+
+    pub fn energy_net_kwh(&self) -> f64 {
+        self.episode.summary.energy_net_kwh()
+    }
+
+    pub fn energy_traction_kwh(&self) -> f64 {
+        self.episode.summary.energy_traction_kwh
+    }
+
+    pub fn energy_regen_kwh(&self) -> f64 {
+        self.episode.summary.energy_regen_kwh
+    }
+}
+
+/// Solves one section: builds the [`Solver`] and runs `config`'s variant and time limit.
+pub fn solve(
+    section: &Section,
+    vehicle: &Vehicle,
+    config: &OptimalConfig,
+) -> Result<OptimalSolution, OptimalError> {
+    Solver::new(section, vehicle, config)?.solve(config.variant, config.time)
+}
+
+/// The grid refinement study: both variants under `config.time`, on `config`'s grid and on the
+/// grid with the distance step and the speed step halved: `(base, refined)`.
+pub fn refinement_pair(
+    section: &Section,
+    vehicle: &Vehicle,
+    config: &OptimalConfig,
+) -> Result<(Vec<OptimalSolution>, Vec<OptimalSolution>), OptimalError> {
+    let dx_m = config.env.dx_m.unwrap_or(section.default_dx_m);
+    let refined = OptimalConfig {
+        env: EnvConfig {
+            dx_m: Some(dx_m / 2.0),
+            ..config.env.clone()
+        },
+        speed_step_mps: config.speed_step_mps / 2.0,
+        ..config.clone()
+    };
+    let both = |config: &OptimalConfig| {
+        let solver = Solver::new(section, vehicle, config)?;
+        Variant::ALL
+            .iter()
+            .map(|&v| solver.solve(v, config.time))
+            .collect::<Result<Vec<_>, _>>()
+    };
+    Ok((both(config)?, both(&refined)?))
+}
+
+/// One grid transition: net energy (kWh), duration (s), successor bracket on the speed grid.
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    cost_kwh: f32,
+    dt_s: f32,
+    /// Interpolation weight of grid point `next + 1`, linear in v^2.
+    frac: f32,
+    /// Lower grid point of the successor speed; `u32::MAX` = inadmissible (overspeed, off grid).
+    next: u32,
+}
+
+const NO_ENTRY: Entry = Entry {
+    cost_kwh: 0.0,
+    dt_s: 0.0,
+    frac: 0.0,
+    next: u32::MAX,
+};
+
+/// The exact stop on the last step from one grid speed.
+#[derive(Debug, Clone, Copy)]
+struct StopEntry {
+    cost_kwh: f64,
+    dt_s: f64,
+    mode: Mode,
+}
+
+/// A section's DP: the environment, the grids and the lambda-independent transition table.
+#[derive(Debug, Clone)]
+pub struct Solver {
+    env: TrainEnv,
+    speed_step_mps: f64,
+    /// Grid speeds (m/s) and their squares.
+    speeds_mps: Vec<f64>,
+    speeds_sq: Vec<f64>,
+    actions: Vec<f64>,
+    action_modes: Vec<Mode>,
+    /// `table[offsets[k] + i * n_actions + j]` for step `k < n - 1`, grid speed `i < rows[k]`.
+    table: Vec<Entry>,
+    offsets: Vec<usize>,
+    /// Grid speeds at or below the step's highest limit (above them every action overspeeds).
+    rows: Vec<usize>,
+    /// The last step: exact stop from each grid speed, where possible.
+    stops: Vec<Option<StopEntry>>,
+}
+
+impl Solver {
+    /// Validates the grids and tabulates every (step, grid speed, action) transition.
+    pub fn new(
+        section: &Section,
+        vehicle: &Vehicle,
+        config: &OptimalConfig,
+    ) -> Result<Solver, OptimalError> {
+        let err = |key: &str, problem: String| OptimalError::Config {
+            section: section.id.clone(),
+            key: key.to_string(),
+            problem,
+        };
+        let dv = config.speed_step_mps;
+        if !(dv.is_finite() && dv > 0.0 && dv <= 1.0) {
+            return Err(err(
+                "speed_step_mps",
+                format!("{dv} must be a speed step in (0, 1] m/s"),
+            ));
+        }
+        let levels = config.action_levels_per_side;
+        if !(1..=1000).contains(&levels) {
+            return Err(err(
+                "action_levels_per_side",
+                format!("{levels} must lie in 1 ..= 1000"),
+            ));
+        }
+        match config.time {
+            TimeLimit::Scheduled { extra_s } if !(extra_s.is_finite() && extra_s >= 0.0) => {
+                return Err(err(
+                    "time",
+                    format!("extra time {extra_s} s must be a non-negative number"),
+                ))
+            }
+            TimeLimit::Fixed(t) if !(t.is_finite() && t > 0.0) => {
+                return Err(err("time", format!("time limit {t} s must be positive")))
+            }
+            _ => {}
+        }
+        let env = TrainEnv::new(section, vehicle, &config.env)?;
+        let n = env.n_steps() as usize;
+        let caps: Vec<f64> = (0..n as u32)
+            .map(|k| {
+                let (x0, dx) = env.step_span(k);
+                section
+                    .speed_limit_kmh
+                    .pieces(x0, x0 + dx)
+                    .iter()
+                    .map(|&(_, _, limit_kmh)| crate::units::kmh_to_mps(limit_kmh))
+                    .fold(0.0, f64::max)
+            })
+            .collect();
+        let top = caps.iter().copied().fold(0.0, f64::max);
+        // One point above the top limit so every admissible successor has an upper neighbour.
+        let n_speeds = (top / dv).floor() as usize + 2;
+        let speeds_mps: Vec<f64> = (0..n_speeds).map(|i| i as f64 * dv).collect();
+        let speeds_sq = speeds_mps.iter().map(|v| v * v).collect();
+        let actions: Vec<f64> = (0..=2 * levels)
+            .map(|i| (i as f64 - levels as f64) / levels as f64)
+            .collect();
+        let action_modes = actions.iter().map(|&a| env.mode_of(a)).collect();
+        let rows: Vec<usize> = caps
+            .iter()
+            .map(|&cap| ((cap / dv).floor() as usize + 1).min(n_speeds))
+            .collect();
+        let mut solver = Solver {
+            env,
+            speed_step_mps: dv,
+            speeds_mps,
+            speeds_sq,
+            actions,
+            action_modes,
+            table: Vec::new(),
+            offsets: Vec::with_capacity(n),
+            rows,
+            stops: Vec::new(),
+        };
+        solver.tabulate()?;
+        Ok(solver)
+    }
+
+    pub fn env(&self) -> &TrainEnv {
+        &self.env
+    }
+
+    /// Fills the transition table by stepping the environment from every grid speed.
+    fn tabulate(&mut self) -> Result<(), OptimalError> {
+        let n = self.env.n_steps();
+        let na = self.actions.len();
+        let total: usize = self.rows[..n as usize - 1].iter().map(|r| r * na).sum();
+        let mut table = Vec::with_capacity(total);
+        for k in 0..n - 1 {
+            self.offsets.push(table.len());
+            for i in 0..self.rows[k as usize] {
+                let state = self.grid_state(k, self.speeds_mps[i]);
+                for &a in &self.actions {
+                    let step = self.env.transition(&state, a)?;
+                    table.push(self.entry(&step));
+                }
+            }
+        }
+        self.offsets.push(table.len());
+        self.table = table;
+        let last = n - 1;
+        self.stops = (0..self.speeds_mps.len())
+            .map(|i| {
+                if i >= self.rows[last as usize] {
+                    return Ok(None);
+                }
+                let state = self.grid_state(last, self.speeds_mps[i]);
+                Ok(self.stop_step(&state)?.map(|step| StopEntry {
+                    cost_kwh: step.energy_traction_kwh - step.energy_regen_kwh,
+                    dt_s: step.dt_s,
+                    mode: step.mode,
+                }))
+            })
+            .collect::<Result<_, OptimalError>>()?;
+        Ok(())
+    }
+
+    /// A state at the start of step `k` with speed `v` (time and jerk history do not affect the
+    /// step's physics).
+    fn grid_state(&self, k: u32, vel_mps: f64) -> EnvState {
+        EnvState {
+            step: k,
+            loc_m: self.env.step_span(k).0,
+            vel_mps,
+            ..self.env.initial_state()
+        }
+    }
+
+    /// Where a step's successor speed falls on the grid; inadmissible if it overspeeds.
+    fn entry(&self, step: &crate::env::Step) -> Entry {
+        if step.overspeed {
+            return NO_ENTRY;
+        }
+        match self.bracket(step.next.vel_mps) {
+            Some((next, frac)) => Entry {
+                cost_kwh: (step.energy_traction_kwh - step.energy_regen_kwh) as f32,
+                dt_s: step.dt_s as f32,
+                frac: frac as f32,
+                next: next as u32,
+            },
+            None => NO_ENTRY,
+        }
+    }
+
+    /// Lower grid index and v^2 interpolation weight of speed `v`.
+    #[inline]
+    fn bracket(&self, v: f64) -> Option<(usize, f64)> {
+        let i = (v / self.speed_step_mps).floor() as usize;
+        if i + 1 >= self.speeds_mps.len() {
+            return None;
+        }
+        let (lo, hi) = (self.speeds_sq[i], self.speeds_sq[i + 1]);
+        Some((i, ((v * v - lo) / (hi - lo)).clamp(0.0, 1.0)))
+    }
+
+    /// The action that stops the train exactly at the stopping point on the last step, stepped:
+    /// constant acceleration `-v0^2 / (2 dx)` from the step's entry speed.
+    fn stop_step(&self, state: &EnvState) -> Result<Option<crate::env::Step>, OptimalError> {
+        let k = state.step;
+        let v0 = state.vel_mps;
+        let (_, dx) = self.env.step_span(k);
+        if v0 <= 0.0 {
+            return Ok(None);
+        }
+        let vehicle = self.env.vehicle();
+        let needed = -v0 * v0 / (2.0 * dx);
+        let resist = -vehicle.davis_resistance_mps2(v0) + self.env.step_track_accel_mps2(k);
+        let motor = needed - resist;
+        let action = if motor < 0.0 {
+            motor * vehicle.mass_t() / vehicle.max_braking_kn(v0)
+        } else {
+            motor * vehicle.mass_t() / vehicle.max_traction_kn(v0)
+        };
+        if !(-1.0..=1.0).contains(&action) {
+            return Ok(None);
+        }
+        let step = self.env.transition(state, action)?;
+        let arrived = step.terminal
+            && step.next.vel_mps == 0.0
+            && !step.overspeed
+            && step.stop_short_m <= STOP_SHORT_TOLERANCE_M;
+        Ok(arrived.then_some(step))
+    }
+
+    /// Solves `variant` under `time`: bisection on the price of time.
+    pub fn solve(&self, variant: Variant, time: TimeLimit) -> Result<OptimalSolution, OptimalError> {
+        let limit_s = match time {
+            TimeLimit::Scheduled { extra_s } => self.env.scheduled_time_s() + extra_s,
+            TimeLimit::Fixed(t) => t,
+            TimeLimit::MinimumTime => {
+                let mut fastest = self.pass(variant, MINIMUM_TIME_LAMBDA)?;
+                fastest.time_limit_s = None;
+                return Ok(fastest);
+            }
+        };
+        let fastest = self.pass(variant, MINIMUM_TIME_LAMBDA)?;
+        if fastest.running_time_s() > limit_s {
+            return Err(OptimalError::Infeasible {
+                section: self.env.section_id().to_string(),
+                limit_s,
+                fastest_s: fastest.running_time_s(),
+            });
+        }
+        let slowest = self.pass(variant, LAMBDA_FLOOR)?;
+        let mut passes = 2;
+        let mut best = if slowest.running_time_s() <= limit_s {
+            slowest
+        } else {
+            // Geometric bisection: lo too slow, hi within the limit.
+            let (mut lo, mut hi) = (LAMBDA_FLOOR, MINIMUM_TIME_LAMBDA);
+            let mut best = fastest;
+            while passes < MAX_BISECTIONS && hi / lo > 1.0 + LAMBDA_RATIO_TOLERANCE {
+                let mid = (lo * hi).sqrt();
+                let run = self.pass(variant, mid)?;
+                passes += 1;
+                let time_s = run.running_time_s();
+                if time_s <= limit_s {
+                    hi = mid;
+                    if run.energy_net_kwh() < best.energy_net_kwh() {
+                        best = run;
+                    }
+                    if limit_s - time_s < TIME_TOLERANCE_S {
+                        break;
+                    }
+                } else {
+                    lo = mid;
+                }
+            }
+            best
+        };
+        best.time_limit_s = Some(limit_s);
+        best.passes = passes;
+        Ok(best)
+    }
+
+    /// One DP pass at price of time `lambda`: backward sweep, then the greedy replay.
+    fn pass(&self, variant: Variant, lambda: f64) -> Result<OptimalSolution, OptimalError> {
+        let values = self.backward(variant, lambda);
+        self.replay(variant, lambda, &values)
+    }
+
+    /// Value function `V_k(v, last mode)` of `E_net + lambda T` to go (Bellman backward sweep),
+    /// laid out `[k][slot][speed]`.
+    fn backward(&self, variant: Variant, lambda: f64) -> Vec<f64> {
+        let n = self.env.n_steps() as usize;
+        let nv = self.speeds_mps.len();
+        let slots = variant.mode_slots();
+        let layer = slots * nv;
+        let mut values = vec![INFEASIBLE; n * layer];
+        // Last step: the exact stop, if the previous mode allows its mode.
+        let last = &mut values[(n - 1) * layer..];
+        for (i, stop) in self.stops.iter().enumerate() {
+            let Some(stop) = stop else { continue };
+            let q = stop.cost_kwh + lambda * stop.dt_s;
+            for prev in [Mode::Traction, Mode::Coasting, Mode::Braking] {
+                if variant.allows(prev, stop.mode) {
+                    let cell = &mut last[variant.slot(prev) * nv + i];
+                    *cell = cell.min(q);
+                }
+            }
+        }
+        let na = self.actions.len();
+        for k in (0..n - 1).rev() {
+            let (head, tail) = values.split_at_mut((k + 1) * layer);
+            let next = &tail[..layer];
+            let here = &mut head[k * layer..];
+            let base = self.offsets[k];
+            for i in 0..self.rows[k] {
+                let row = &self.table[base + i * na..base + (i + 1) * na];
+                // Best continuation per mode of this step (index by mode_index).
+                let mut best = [INFEASIBLE; 3];
+                for (entry, &mode) in row.iter().zip(&self.action_modes) {
+                    if entry.next == u32::MAX {
+                        continue;
+                    }
+                    let v = &next[variant.slot(mode) * nv..];
+                    let j = entry.next as usize;
+                    let to_go = v[j] + f64::from(entry.frac) * (v[j + 1] - v[j]);
+                    let q = f64::from(entry.cost_kwh) + lambda * f64::from(entry.dt_s) + to_go;
+                    let m = mode_index(mode);
+                    best[m] = best[m].min(q);
+                }
+                let [t, c, b] = best;
+                match variant {
+                    Variant::Free => here[i] = t.min(c).min(b).min(INFEASIBLE),
+                    Variant::Switching => {
+                        here[i] = t.min(c).min(INFEASIBLE); // after traction
+                        here[nv + i] = t.min(c).min(b).min(INFEASIBLE); // after coasting
+                        here[2 * nv + i] = b.min(c).min(INFEASIBLE); // after braking
+                    }
+                }
+            }
+        }
+        values
+    }
+
+    /// Interpolated value of speed `v` in the layer of step `k` and `slot`.
+    #[inline]
+    fn value_at(&self, values: &[f64], slots: usize, k: usize, slot: usize, v: f64) -> f64 {
+        let nv = self.speeds_mps.len();
+        let Some((j, frac)) = self.bracket(v) else {
+            return INFEASIBLE;
+        };
+        let layer = &values[(k * slots + slot) * nv..];
+        layer[j] + frac * (layer[j + 1] - layer[j])
+    }
+
+    /// Drives the environment with the greedy policy on the value function (one-step lookahead
+    /// from the actual state), then replays the chosen actions through `run_episode`.
+    fn replay(
+        &self,
+        variant: Variant,
+        lambda: f64,
+        values: &[f64],
+    ) -> Result<OptimalSolution, OptimalError> {
+        let n = self.env.n_steps();
+        let slots = variant.mode_slots();
+        let mut state = self.env.initial_state();
+        let mut actions = Vec::with_capacity(n as usize);
+        while !state.done {
+            let k = state.step;
+            let stuck = || OptimalError::Replay {
+                section: self.env.section_id().to_string(),
+                step: k,
+                vel_mps: state.vel_mps,
+            };
+            let step = if k + 1 == n {
+                match self.stop_step(&state)? {
+                    Some(step) if variant.allows(state.mode, step.mode) => step,
+                    _ => return Err(stuck()),
+                }
+            } else {
+                let mut best: Option<(f64, crate::env::Step)> = None;
+                for (&a, &mode) in self.actions.iter().zip(&self.action_modes) {
+                    if !variant.allows(state.mode, mode) {
+                        continue;
+                    }
+                    let step = self.env.transition(&state, a)?;
+                    if step.overspeed {
+                        continue;
+                    }
+                    let to_go = self.value_at(
+                        values,
+                        slots,
+                        k as usize + 1,
+                        variant.slot(mode),
+                        step.next.vel_mps,
+                    );
+                    let q = step.energy_traction_kwh - step.energy_regen_kwh
+                        + lambda * step.dt_s
+                        + to_go;
+                    if q < FEASIBLE_BELOW && best.is_none_or(|(b, _)| q < b) {
+                        best = Some((q, step));
+                    }
+                }
+                best.ok_or_else(stuck)?.1
+            };
+            actions.push(step.action);
+            state = step.next;
+        }
+        let episode = run_episode(&self.env, |s| actions[s.step as usize])?;
+        Ok(OptimalSolution {
+            section: self.env.section_id().to_string(),
+            variant,
+            time_limit_s: None,
+            lambda_kwh_per_s: lambda,
+            actions,
+            episode,
+            dp_objective: self.value_at(values, slots, 0, variant.slot(Mode::Coasting), 0.0),
+            passes: 1,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::line::Line;
+    use crate::reference;
+
+    fn solver(id: &str, config: &OptimalConfig) -> Solver {
+        let line = Line::shipped();
+        Solver::new(line.section(id).unwrap(), line.vehicle(), config).unwrap()
+    }
+
+    #[test]
+    fn scratch_numbers() {
+        let line = Line::shipped();
+        for id in ["down-4", "up-3"] {
+            let s = solver(id, &OptimalConfig::default());
+            let check = reference::schedule_check(line.section(id).unwrap(), line.vehicle());
+            for v in Variant::ALL {
+                let fast = s.solve(v, TimeLimit::MinimumTime).unwrap();
+                let sol = s.solve(v, TimeLimit::Scheduled { extra_s: 0.0 }).unwrap();
+                eprintln!(
+                    "{id} {} min {:.3} (ref {:.3}) T={:.3} got {:.3} net {:.4} tr {:.4} dp {:.4} lambda {:.5} passes {}",
+                    v.as_str(),
+                    fast.running_time_s(),
+                    check.min_running_time_s,
+                    sol.time_limit_s.unwrap(),
+                    sol.running_time_s(),
+                    sol.energy_net_kwh(),
+                    sol.energy_traction_kwh(),
+                    sol.dp_objective - sol.lambda_kwh_per_s * sol.running_time_s(),
+                    sol.lambda_kwh_per_s,
+                    sol.passes
+                );
+            }
+        }
+    }
+}
