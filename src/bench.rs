@@ -74,12 +74,13 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// The benchmark topics.
-pub const TOPICS: &[&str] = &["env"];
+pub const TOPICS: &[&str] = &["env", "optimal"];
 
 /// Runs one topic and returns its measurements, or `None` for an unknown topic.
 pub fn run_topic(topic: &str) -> Option<Vec<Measurement>> {
     match topic {
         "env" => Some(env_topic()),
+        "optimal" => Some(optimal_topic()),
         _ => None,
     }
 }
@@ -130,6 +131,36 @@ fn env_topic() -> Vec<Measurement> {
             )
         })
         .collect()
+}
+
+/// Topic `optimal`: one DP solve (transition table + bisection) of a section at its scheduled
+/// time, per variant, in milliseconds.
+fn optimal_topic() -> Vec<Measurement> {
+    use crate::optimal::{solve, OptimalConfig, Variant};
+    let line = Line::shipped();
+    let mut out = Vec::new();
+    for id in ["down-4", "up-3"] {
+        let section = line.section(id).expect("shipped section");
+        for variant in Variant::ALL {
+            let config = OptimalConfig {
+                variant,
+                ..OptimalConfig::default()
+            };
+            let mut m = measure_ns(
+                &format!("optimal solve ({id}, {}, scheduled time)", variant.as_str()),
+                5,
+                1,
+                || {
+                    black_box(solve(section, line.vehicle(), &config).expect("solvable"));
+                },
+            );
+            m.unit = "ms";
+            m.median /= 1e6;
+            m.p99 /= 1e6;
+            out.push(m);
+        }
+    }
+    out
 }
 
 #[cfg(test)]

@@ -45,7 +45,7 @@ const LAMBDA_FLOOR: f64 = 1e-7;
 /// Bisection stops when the replayed time is this close below the limit (s) ...
 const TIME_TOLERANCE_S: f64 = 0.01;
 /// ... or the bracket of lambda is this narrow (ratio) ...
-const LAMBDA_RATIO_TOLERANCE: f64 = 1e-7;
+const LAMBDA_RATIO_TOLERANCE: f64 = 1e-4;
 /// ... or after this many DP passes.
 const MAX_BISECTIONS: u32 = 60;
 /// Stopping short of the stopping point (m) that still counts as arriving.
@@ -495,7 +495,11 @@ impl Solver {
     }
 
     /// Solves `variant` under `time`: bisection on the price of time.
-    pub fn solve(&self, variant: Variant, time: TimeLimit) -> Result<OptimalSolution, OptimalError> {
+    pub fn solve(
+        &self,
+        variant: Variant,
+        time: TimeLimit,
+    ) -> Result<OptimalSolution, OptimalError> {
         let limit_s = match time {
             TimeLimit::Scheduled { extra_s } => self.env.scheduled_time_s() + extra_s,
             TimeLimit::Fixed(t) => t,
@@ -688,6 +692,7 @@ impl Solver {
 mod tests {
     use super::*;
     use crate::line::Line;
+    use crate::policy::{FixedController, FixedPolicy};
     use crate::reference;
 
     fn solver(id: &str, config: &OptimalConfig) -> Solver {
@@ -695,28 +700,165 @@ mod tests {
         Solver::new(line.section(id).unwrap(), line.vehicle(), config).unwrap()
     }
 
+    const SCHEDULED: TimeLimit = TimeLimit::Scheduled { extra_s: 0.0 };
+
     #[test]
-    fn scratch_numbers() {
+    fn replaying_the_actions_reproduces_a_safe_stopping_run() {
+        let s = solver("down-4", &OptimalConfig::default());
+        for variant in Variant::ALL {
+            let sol = s.solve(variant, SCHEDULED).unwrap();
+            let replay = run_episode(s.env(), |st| sol.actions[st.step as usize]).unwrap();
+            assert_eq!(replay, sol.episode, "{variant:?}");
+            let sum = &sol.episode.summary;
+            assert_eq!(sum.overspeed_steps, 0);
+            assert!(
+                sum.stopped && sum.stop_short_m <= STOP_SHORT_TOLERANCE_M,
+                "{sum:?}"
+            );
+            assert!(sum.running_time_s <= sol.time_limit_s.unwrap());
+            assert_eq!(sol.actions.len(), s.env().n_steps() as usize);
+            // The DP's interpolated estimate agrees with the environment's replay.
+            let replayed = sol.energy_net_kwh() + sol.lambda_kwh_per_s * sol.running_time_s();
+            assert!(
+                (sol.dp_objective - replayed).abs() / replayed < 0.01,
+                "{} vs {replayed}",
+                sol.dp_objective
+            );
+        }
+    }
+
+    #[test]
+    fn switching_variant_never_switches_directly_between_traction_and_braking() {
+        let s = solver("up-5", &OptimalConfig::default());
+        let sol = s.solve(Variant::Switching, SCHEDULED).unwrap();
+        let modes: Vec<Mode> = sol
+            .episode
+            .transitions
+            .iter()
+            .map(|t| t.step.mode)
+            .collect();
+        for pair in modes.windows(2) {
+            assert!(Variant::Switching.allows(pair[0], pair[1]), "{pair:?}");
+        }
+        assert!(modes.contains(&Mode::Traction) && modes.contains(&Mode::Braking));
+    }
+
+    #[test]
+    fn minimum_time_matches_the_reference_within_one_percent() {
         let line = Line::shipped();
-        for id in ["down-4", "up-3"] {
-            let s = solver(id, &OptimalConfig::default());
-            let check = reference::schedule_check(line.section(id).unwrap(), line.vehicle());
-            for v in Variant::ALL {
-                let fast = s.solve(v, TimeLimit::MinimumTime).unwrap();
-                let sol = s.solve(v, TimeLimit::Scheduled { extra_s: 0.0 }).unwrap();
-                eprintln!(
-                    "{id} {} min {:.3} (ref {:.3}) T={:.3} got {:.3} net {:.4} tr {:.4} dp {:.4} lambda {:.5} passes {}",
-                    v.as_str(),
-                    fast.running_time_s(),
-                    check.min_running_time_s,
-                    sol.time_limit_s.unwrap(),
-                    sol.running_time_s(),
-                    sol.energy_net_kwh(),
-                    sol.energy_traction_kwh(),
-                    sol.dp_objective - sol.lambda_kwh_per_s * sol.running_time_s(),
-                    sol.lambda_kwh_per_s,
-                    sol.passes
+        for section in line.sections() {
+            let s = Solver::new(section, line.vehicle(), &OptimalConfig::default()).unwrap();
+            let reference = reference::schedule_check(section, line.vehicle()).min_running_time_s;
+            for variant in Variant::ALL {
+                let fastest = s.solve(variant, TimeLimit::MinimumTime).unwrap();
+                assert_eq!(fastest.episode.summary.overspeed_steps, 0);
+                let t = fastest.running_time_s();
+                assert!(
+                    (t - reference).abs() / reference < 0.01,
+                    "{} {variant:?}: {t} s vs reference {reference} s",
+                    section.id
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn energy_does_not_increase_as_the_allowed_time_grows() {
+        let s = solver("down-4", &OptimalConfig::default());
+        for variant in Variant::ALL {
+            let energies: Vec<f64> = [0.0, 5.0, 10.0, 20.0, 30.0, 60.0]
+                .iter()
+                .map(|&extra_s| {
+                    s.solve(variant, TimeLimit::Scheduled { extra_s })
+                        .unwrap()
+                        .energy_net_kwh()
+                })
+                .collect();
+            for w in energies.windows(2) {
+                assert!(w[1] <= w[0], "{variant:?}: {energies:?}");
+            }
+            assert!(energies[5] < energies[0], "{energies:?}");
+        }
+    }
+
+    #[test]
+    fn halving_dx_and_the_speed_step_changes_the_optimum_by_less_than_one_percent() {
+        let line = Line::shipped();
+        let section = line.section("down-4").unwrap();
+        let (base, fine) =
+            refinement_pair(section, line.vehicle(), &OptimalConfig::default()).unwrap();
+        for (b, f) in base.iter().zip(&fine) {
+            let change = (f.energy_net_kwh() - b.energy_net_kwh()).abs() / b.energy_net_kwh();
+            assert!(change < 0.01, "{:?}: {b:?} vs {f:?}", b.variant);
+            assert_eq!(f.episode.summary.overspeed_steps, 0);
+        }
+    }
+
+    #[test]
+    fn the_optimum_beats_the_flat_out_policy_at_its_own_time() {
+        let line = Line::shipped();
+        let section = line.section("up-4").unwrap();
+        let s = solver("up-4", &OptimalConfig::default());
+        let controller = FixedController::new(FixedPolicy::FlatOut, section, line.vehicle());
+        let flat = run_episode(s.env(), |st| controller.action(s.env(), st)).unwrap();
+        let t = flat.summary.running_time_s;
+        let sol = s.solve(Variant::Free, TimeLimit::Fixed(t)).unwrap();
+        assert!(sol.running_time_s() <= t);
+        assert!(
+            sol.energy_net_kwh() <= flat.summary.energy_net_kwh(),
+            "{} vs {}",
+            sol.energy_net_kwh(),
+            flat.summary.energy_net_kwh()
+        );
+    }
+
+    #[test]
+    fn a_time_below_the_fastest_run_is_an_error() {
+        let s = solver("down-4", &OptimalConfig::default());
+        match s.solve(Variant::Free, TimeLimit::Fixed(50.0)) {
+            Err(OptimalError::Infeasible { fastest_s, .. }) => assert!(fastest_s > 50.0),
+            other => panic!("expected infeasible, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn bad_settings_name_their_key() {
+        let line = Line::shipped();
+        let section = line.section("up-1").unwrap();
+        let cases = [
+            (
+                OptimalConfig {
+                    speed_step_mps: 0.0,
+                    ..OptimalConfig::default()
+                },
+                "speed_step_mps",
+            ),
+            (
+                OptimalConfig {
+                    action_levels_per_side: 0,
+                    ..OptimalConfig::default()
+                },
+                "action_levels_per_side",
+            ),
+            (
+                OptimalConfig {
+                    time: TimeLimit::Fixed(-1.0),
+                    ..OptimalConfig::default()
+                },
+                "time",
+            ),
+            (
+                OptimalConfig {
+                    time: TimeLimit::Scheduled { extra_s: f64::NAN },
+                    ..OptimalConfig::default()
+                },
+                "time",
+            ),
+        ];
+        for (config, key) in cases {
+            match Solver::new(section, line.vehicle(), &config) {
+                Err(OptimalError::Config { key: k, .. }) => assert_eq!(k, key),
+                other => panic!("{key}: expected a config error, got {other:?}"),
             }
         }
     }

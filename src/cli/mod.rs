@@ -32,7 +32,7 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Minimum-energy speed profiles by dynamic programming (the optimal-control baseline).
     Optimal(optimal::OptimalArgs),
-    /// Micro-benchmarks: median and p99 per measurement (topics: env).
+    /// Micro-benchmarks: median and p99 per measurement (topics: env, optimal).
     Bench {
         /// What to measure.
         topic: String,

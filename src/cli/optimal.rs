@@ -15,17 +15,22 @@ use ssa_drl::trajectory::trajectory_batch;
 
 use super::LineArg;
 
-/// Extra running time (s) of the second row per section and variant.
-const EXTRA_TIME_S: f64 = 30.0;
-
 #[derive(Debug, clap::Args)]
 pub struct OptimalArgs {
     /// Section id (up-1 ... down-8); default: all sixteen, in parallel.
     #[arg(long)]
     section: Option<String>,
-    /// Running-time limit (s); default: the scheduled time and the scheduled time + 30 s.
+    /// Running-time limit (s); default: the scheduled time and the scheduled time + --extra-time.
     #[arg(long, value_name = "S")]
     time: Option<f64>,
+    /// Extra running time (s) of the second row per section and variant; 0: scheduled time only.
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 30.0,
+        conflicts_with = "time"
+    )]
+    extra_time: f64,
     /// Variant whose trajectory `--out` writes: free | switching.
     #[arg(long, default_value = "switching")]
     variant: Variant,
@@ -74,10 +79,11 @@ pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
     }
     let limits: Vec<TimeLimit> = match args.time {
         Some(t) => vec![TimeLimit::Fixed(t)],
+        None if args.extra_time == 0.0 => vec![TimeLimit::Scheduled { extra_s: 0.0 }],
         None => vec![
             TimeLimit::Scheduled { extra_s: 0.0 },
             TimeLimit::Scheduled {
-                extra_s: EXTRA_TIME_S,
+                extra_s: args.extra_time,
             },
         ],
     };
