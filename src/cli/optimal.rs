@@ -197,7 +197,7 @@ fn refinement(
                 .zip(&fine)
                 .map(|(b, f)| {
                     format!(
-                        "{} {} T={:.3} s base net={:.4} kWh ({:.3} s) refined net={:.4} kWh ({:.3} s) change={:+.3} %",
+                        "{} {} T={:.3} s base net={:.4} kWh ({:.3} s) refined net={:.4} kWh ({:.3} s) change={:+.3} % of net, {:+.3} % of traction",
                         b.section,
                         b.variant.as_str(),
                         b.time_limit_s.unwrap_or(f64::NAN),
@@ -205,7 +205,8 @@ fn refinement(
                         b.running_time_s(),
                         f.energy_net_kwh(),
                         f.running_time_s(),
-                        100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_net_kwh()
+                        100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_net_kwh(),
+                        100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_traction_kwh()
                     )
                 })
                 .collect())
