@@ -205,7 +205,7 @@ fn refinement(
                         b.running_time_s(),
                         f.energy_net_kwh(),
                         f.running_time_s(),
-                        100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_net_kwh(),
+                        100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_net_kwh().abs(),
                         100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_traction_kwh()
                     )
                 })
