@@ -14,6 +14,7 @@ pub mod env;
 pub mod episode;
 pub mod imitation;
 pub mod line;
+pub mod optimal;
 pub mod policy;
 pub mod reference;
 pub mod results;

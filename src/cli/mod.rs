@@ -2,6 +2,7 @@
 //! with the library's messages (file, key, problem) and a non-zero exit.
 
 mod line;
+mod optimal;
 mod simulate;
 
 use std::path::PathBuf;
@@ -29,7 +30,9 @@ enum Command {
     },
     /// Run one episode with a fixed policy and write its trajectory to Parquet.
     Simulate(simulate::SimulateArgs),
-    /// Micro-benchmarks: median and p99 per measurement (topics: env).
+    /// Minimum-energy speed profiles by dynamic programming (the optimal-control baseline).
+    Optimal(optimal::OptimalArgs),
+    /// Micro-benchmarks: median and p99 per measurement (topics: env, optimal).
     Bench {
         /// What to measure.
         topic: String,
@@ -68,6 +71,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         Command::Line { command } => line::run(command),
         Command::Simulate(args) => simulate::run(args),
+        Command::Optimal(args) => optimal::run(args),
         Command::Bench { topic } => bench(&topic),
     }
 }
