@@ -23,7 +23,7 @@
 //! table of steps, so rollouts (the searching tree, the shield's checks) copy a small state.
 //! It knows nothing about learning, shields or files.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::line::Section;
 use crate::reference;
@@ -35,7 +35,7 @@ use crate::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicl
 pub const STOP_TOLERANCE_MPS: f64 = 0.01;
 
 /// Which scheduled running time the reward's punctuality term uses.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum ScheduleChoice {
     /// The published time if it is feasible for the vehicle, else the section's alternative.
@@ -50,7 +50,7 @@ pub enum ScheduleChoice {
 }
 
 /// Environment settings, as written in a pipeline (all optional, paper defaults).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnvConfig {
     /// Distance step (m); `None` = the section's default (reproduces the paper's step count).

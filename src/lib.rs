@@ -13,6 +13,7 @@ pub mod bench;
 pub mod env;
 pub mod episode;
 pub mod line;
+pub mod pipeline;
 pub mod policy;
 pub mod reference;
 pub mod results;

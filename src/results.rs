@@ -4,12 +4,14 @@
 //! file. Only this module writes result files.
 
 use std::fs::{self, File};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::types::Int32Type;
 use arrow_array::{
     ArrayRef, BooleanArray, DictionaryArray, Float64Array, RecordBatch, StringArray, UInt32Array,
+    UInt64Array,
 };
 use arrow_schema::{Field, Schema};
 use parquet::arrow::ArrowWriter;
@@ -64,6 +66,19 @@ impl Columns {
         self.push(name, Arc::new(UInt32Array::from_iter_values(values)))
     }
 
+    pub fn u64(self, name: &str, values: impl IntoIterator<Item = u64>) -> Columns {
+        self.push(name, Arc::new(UInt64Array::from_iter_values(values)))
+    }
+
+    /// Appends every column of `batch` (same row count), e.g. to prefix a table with keys.
+    pub fn columns_of(mut self, batch: &RecordBatch) -> Columns {
+        for (field, array) in batch.schema().fields().iter().zip(batch.columns()) {
+            self.fields.push(field.as_ref().clone());
+            self.arrays.push(array.clone());
+        }
+        self
+    }
+
     pub fn bool(self, name: &str, values: impl IntoIterator<Item = bool>) -> Columns {
         let values: Vec<bool> = values.into_iter().collect();
         self.push(name, Arc::new(BooleanArray::from(values)))
@@ -97,6 +112,32 @@ pub fn write_parquet_atomic(
     batch: &RecordBatch,
     metadata: &[(String, String)],
 ) -> Result<(), ResultsError> {
+    write_atomic(path, |tmp| write_to(tmp, batch, metadata))
+}
+
+/// Writes `text` to `path` atomically (state files next to result tables).
+pub fn write_text_atomic(path: &Path, text: &str) -> Result<(), ResultsError> {
+    write_atomic(path, |tmp| {
+        let io = |action| {
+            let file = tmp.to_path_buf();
+            move |source| ResultsError::Io {
+                file,
+                action,
+                source,
+            }
+        };
+        let mut file = File::create(tmp).map_err(io("creating a temporary file"))?;
+        file.write_all(text.as_bytes()).map_err(io("writing"))?;
+        file.sync_all().map_err(io("syncing"))
+    })
+}
+
+/// Temporary file in the same directory, `write` fills it (and syncs it), rename into place,
+/// sync the directory; the temporary file is removed on failure.
+fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), ResultsError>,
+) -> Result<(), ResultsError> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -114,8 +155,8 @@ pub fn write_parquet_atomic(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "out.parquet".into());
-    let tmp = dir.join(format!(".{file_name}.tmp-{}", std::process::id()));
-    let result = write_to(&tmp, batch, metadata).and_then(|()| {
+    let tmp = dir.join(format!(".{file_name}{TMP_MARKER}{}", std::process::id()));
+    let result = write(&tmp).and_then(|()| {
         fs::rename(&tmp, path).map_err(io("renaming the finished file into place"))?;
         // Make the rename itself durable.
         File::open(dir)
@@ -126,6 +167,36 @@ pub fn write_parquet_atomic(
         let _ = fs::remove_file(&tmp);
     }
     result
+}
+
+/// Marks the temporary files of [`write_parquet_atomic`] / [`write_text_atomic`]; a process
+/// killed mid-write leaves one behind, which [`remove_temporaries`] clears.
+const TMP_MARKER: &str = ".tmp-";
+
+/// Removes temporary files a killed writer left in `dir` (only ours: hidden, with the marker).
+pub fn remove_temporaries(dir: &Path) -> Result<(), ResultsError> {
+    let entries = match fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(source) => {
+            return Err(ResultsError::Io {
+                file: dir.to_path_buf(),
+                action: "listing",
+                source,
+            })
+        }
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') && name.contains(TMP_MARKER) {
+            fs::remove_file(entry.path()).map_err(|source| ResultsError::Io {
+                file: entry.path(),
+                action: "removing a leftover temporary file",
+                source,
+            })?;
+        }
+    }
+    Ok(())
 }
 
 fn write_to(

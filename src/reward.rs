@@ -8,10 +8,10 @@
 //!   and v_bar = length / T_sch the average speed the schedule asks for.
 //! - C_t (eq. 15), comfort: kappa when the jerk |a_t - a_{t-1}| / dt (m/s^3) exceeds sigma.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Weights of eqs. (13)-(16); defaults are `table1` of the paper.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardWeights {
     /// alpha_{E^tr}: per kWh of traction energy drawn.

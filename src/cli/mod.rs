@@ -2,6 +2,8 @@
 //! with the library's messages (file, key, problem) and a non-zero exit.
 
 mod line;
+mod plan;
+mod run;
 mod simulate;
 
 use std::path::PathBuf;
@@ -29,6 +31,10 @@ enum Command {
     },
     /// Run one episode with a fixed policy and write its trajectory to Parquet.
     Simulate(simulate::SimulateArgs),
+    /// Run a pipeline's cells (resuming an earlier run) and write their Parquet tables.
+    Run(run::RunArgs),
+    /// Dry run: each cell of a pipeline with whether and why it would run.
+    Plan(plan::PlanArgs),
     /// Micro-benchmarks: median and p99 per measurement (topics: env).
     Bench {
         /// What to measure.
@@ -68,6 +74,8 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         Command::Line { command } => line::run(command),
         Command::Simulate(args) => simulate::run(args),
+        Command::Run(args) => run::run(args),
+        Command::Plan(args) => plan::run(args),
         Command::Bench { topic } => bench(&topic),
     }
 }

@@ -1,0 +1,119 @@
+//! `ssa-drl run pipelines/X.toml`: runs a pipeline's cells (see `ssa_drl::pipeline`), resuming
+//! what an earlier run left. Ctrl-C once: running cells stop at their next episode and nothing
+//! half-written is left; twice: exit at once (every file is written atomically anyway).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+
+use anyhow::Context;
+use ssa_drl::pipeline::{run_plan, Decision, Outcome, Plan, Rerun, RunOptions, Shard};
+
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// The pipeline file.
+    pipeline: PathBuf,
+    #[command(flatten)]
+    select: SelectArgs,
+    /// Worker threads, one cell each (default: the number of cores).
+    #[arg(long, value_name = "N")]
+    jobs: Option<usize>,
+    /// No progress bars: one log line per finished cell.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// What `run` and `plan` share: where results are and which cells are selected.
+#[derive(Debug, clap::Args)]
+pub struct SelectArgs {
+    /// Results folder of this pipeline (default: results/<pipeline name>/).
+    #[arg(long, value_name = "DIR")]
+    results: Option<PathBuf>,
+    /// Rerun every cell, done or not.
+    #[arg(long)]
+    force: bool,
+    /// Rerun cells that failed before (by default they are skipped).
+    #[arg(long)]
+    rerun_failed: bool,
+    /// Only every n-th cell from the i-th: `i/n` (default: from SLURM_ARRAY_TASK_ID /
+    /// SLURM_ARRAY_TASK_COUNT or JOB_COMPLETION_INDEX / JOB_COMPLETIONS, else all cells).
+    #[arg(long, value_name = "i/n", value_parser = Shard::parse)]
+    shard: Option<Shard>,
+}
+
+impl SelectArgs {
+    pub fn load(&self, pipeline: &std::path::Path) -> anyhow::Result<(Plan, PathBuf, Rerun, Shard)> {
+        let plan = Plan::load(pipeline)?;
+        let results = self
+            .results
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results").join(&plan.name));
+        let shard = match self.shard {
+            Some(s) => s,
+            None => Shard::from_env(|k| std::env::var(k).ok())
+                .map_err(anyhow::Error::msg)
+                .context("reading the shard from the environment")?
+                .unwrap_or(Shard::ALL),
+        };
+        let rerun = Rerun {
+            force: self.force,
+            failed: self.rerun_failed,
+        };
+        Ok((plan, results, rerun, shard))
+    }
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let (plan, results, rerun, shard) = args.select.load(&args.pipeline)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let presses = Arc::new(AtomicUsize::new(0));
+    {
+        let (stop, presses) = (stop.clone(), presses.clone());
+        ctrlc::set_handler(move || {
+            if presses.fetch_add(1, Ordering::SeqCst) > 0 {
+                std::process::exit(130);
+            }
+            eprintln!("stopping: running cells end at their next episode (Ctrl-C again to quit now)");
+            stop.store(true, Ordering::SeqCst);
+        })
+        .context("installing the Ctrl-C handler")?;
+    }
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let opts = RunOptions {
+        results: results.clone(),
+        jobs,
+        quiet: args.quiet,
+        rerun,
+        shard,
+        stop: &stop,
+    };
+    let outcomes = run_plan(&plan, &opts)?;
+    let count = |f: &dyn Fn(&Outcome) -> bool| outcomes.iter().filter(|o| f(o)).count();
+    let done = count(&|o| *o == Outcome::Done);
+    let skipped = count(&|o| *o == Outcome::Skipped(Decision::SkipDone));
+    let failed_before = count(&|o| *o == Outcome::Skipped(Decision::SkipFailed));
+    let failed = count(&|o| matches!(o, Outcome::Failed(_)));
+    let interrupted = count(&|o| *o == Outcome::Interrupted);
+    let mine = count(&|o| *o != Outcome::OtherShard);
+    println!(
+        "{}: {mine} cells (shard {}/{}): {done} ran, {skipped} already done, {failed} failed, \
+         {failed_before} failed before (skipped), {interrupted} interrupted -> {}",
+        plan.name,
+        shard.index,
+        shard.count,
+        results.display()
+    );
+    for (cell, outcome) in plan.cells.iter().zip(&outcomes) {
+        if let Outcome::Failed(e) = outcome {
+            eprintln!("failed: {}: {e}", cell.config.partition_dir().display());
+        }
+    }
+    Ok(if failed + failed_before + interrupted == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}

@@ -1,0 +1,275 @@
+//! A cell: one resolved configuration (experiment, algorithm, variant, section, seed, budgets,
+//! environment settings, line file hash), its content-addressed key, its folder in the
+//! hive-partitioned results tree, and its state files next to its outputs:
+//!
+//! - `_cell.toml`: key, status (`running`, `done`, `failed`), crate version, times, the resolved
+//!   config (canonical TOML) and, for a failure, the error;
+//! - `_SUCCESS`: the key, written last, after every table is in place.
+//!
+//! Key = SHA-256 of the canonical TOML of the resolved config and the crate version, so a changed
+//! setting or a new build reruns the cell and nothing else does.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::spec::{hex, Algo, Experiment, Variant};
+use super::PipelineError;
+use crate::env::EnvConfig;
+use crate::results::write_text_atomic;
+
+/// The crate version that goes into every key ("code changed" when it moves).
+pub const CODE_VERSION: &str = env!("CARGO_PKG_VERSION");
+pub const STATE_FILE: &str = "_cell.toml";
+pub const SUCCESS_FILE: &str = "_SUCCESS";
+
+/// Everything that determines a cell's results. Field order is the canonical TOML's order.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CellConfig {
+    pub experiment: Experiment,
+    pub algo: Algo,
+    pub variant: Variant,
+    pub section: String,
+    pub seed: u64,
+    /// Training episodes (0 for algorithms that do not learn).
+    pub training_episodes: u32,
+    pub execution_episodes: u32,
+    /// The line file as the pipeline names it, and the SHA-256 of its contents.
+    pub line_file: String,
+    pub line_sha256: String,
+    pub env: EnvConfig,
+}
+
+impl CellConfig {
+    /// The canonical TOML text: fixed field order, every default written out.
+    pub fn canonical_toml(&self) -> String {
+        toml::to_string(self).expect("a cell config is plain TOML data")
+    }
+
+    /// The cell's folder relative to the pipeline's results folder (hive partitions).
+    pub fn partition_dir(&self) -> PathBuf {
+        PathBuf::from(format!(
+            "experiment={}/algo={}/variant={}/section={}/seed={}",
+            self.experiment.as_str(),
+            self.algo,
+            self.variant.as_str(),
+            self.section,
+            self.seed
+        ))
+    }
+}
+
+/// A cell of a plan.
+#[derive(Debug, Clone)]
+pub struct Cell {
+    pub config: CellConfig,
+    /// The canonical TOML of `config`.
+    pub config_toml: String,
+    pub key: String,
+}
+
+impl Cell {
+    pub fn new(config: CellConfig) -> Cell {
+        let config_toml = config.canonical_toml();
+        let key = cell_key(&config_toml, CODE_VERSION);
+        Cell {
+            config,
+            config_toml,
+            key,
+        }
+    }
+}
+
+/// SHA-256 over the canonical config and the code version.
+pub fn cell_key(config_toml: &str, version: &str) -> String {
+    let mut h = Sha256::new();
+    h.update(config_toml.as_bytes());
+    h.update(b"\0ssa-drl ");
+    h.update(version.as_bytes());
+    hex(&h.finalize())
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Status {
+    Running,
+    Done,
+    Failed,
+}
+
+/// The contents of `_cell.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellState {
+    pub key: String,
+    pub status: Status,
+    pub version: String,
+    pub started_at: String,
+    pub finished_at: Option<String>,
+    pub error: Option<String>,
+    pub config: String,
+}
+
+impl CellState {
+    /// `None` when there is no state file; `Some(Err)` when it cannot be read or parsed.
+    pub fn read(dir: &Path) -> Option<Result<CellState, String>> {
+        let path = dir.join(STATE_FILE);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
+            Err(e) => return Some(Err(e.to_string())),
+        };
+        Some(toml::from_str(&text).map_err(|e| e.to_string()))
+    }
+
+    pub fn write(&self, dir: &Path) -> Result<(), PipelineError> {
+        let text = toml::to_string(self).expect("a cell state is plain TOML data");
+        Ok(write_text_atomic(&dir.join(STATE_FILE), &text)?)
+    }
+}
+
+/// Why a cell runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunReason {
+    New,
+    ConfigChanged,
+    CodeChanged,
+    /// A run started and never finished (killed, crashed, interrupted).
+    Interrupted,
+    FailedBefore,
+    /// The state file is unreadable.
+    BadState,
+    Forced,
+}
+
+/// What a run would do with a cell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Decision {
+    Run(RunReason),
+    /// Finished with this key.
+    SkipDone,
+    /// Failed with this key; `--rerun-failed` retries it.
+    SkipFailed,
+}
+
+impl Decision {
+    pub fn runs(self) -> bool {
+        matches!(self, Decision::Run(_))
+    }
+
+    /// Two words for `plan`: status and reason.
+    pub fn describe(self) -> (&'static str, &'static str) {
+        match self {
+            Decision::Run(r) => (
+                "run",
+                match r {
+                    RunReason::New => "new",
+                    RunReason::ConfigChanged => "config changed",
+                    RunReason::CodeChanged => "code changed",
+                    RunReason::Interrupted => "interrupted before (resume)",
+                    RunReason::FailedBefore => "failed before",
+                    RunReason::BadState => "state file unreadable",
+                    RunReason::Forced => "forced",
+                },
+            ),
+            Decision::SkipDone => ("skip", "done"),
+            Decision::SkipFailed => ("skip", "failed before (--rerun-failed retries it)"),
+        }
+    }
+}
+
+/// Flags that change what runs.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Rerun {
+    pub force: bool,
+    pub failed: bool,
+}
+
+/// Decides from the state next to `dir` whether `cell` runs.
+pub fn decide(cell: &Cell, dir: &Path, rerun: Rerun) -> Decision {
+    let decision = match CellState::read(dir) {
+        None => Decision::Run(RunReason::New),
+        Some(Err(_)) => Decision::Run(RunReason::BadState),
+        Some(Ok(state)) if state.key != cell.key => {
+            if state.config != cell.config_toml {
+                Decision::Run(RunReason::ConfigChanged)
+            } else {
+                Decision::Run(RunReason::CodeChanged)
+            }
+        }
+        Some(Ok(state)) => match state.status {
+            Status::Done if success_key(dir).as_deref() == Some(cell.key.as_str()) => {
+                Decision::SkipDone
+            }
+            Status::Done | Status::Running => Decision::Run(RunReason::Interrupted),
+            Status::Failed if rerun.failed => Decision::Run(RunReason::FailedBefore),
+            Status::Failed => Decision::SkipFailed,
+        },
+    };
+    if rerun.force {
+        Decision::Run(RunReason::Forced)
+    } else {
+        decision
+    }
+}
+
+fn success_key(dir: &Path) -> Option<String> {
+    std::fs::read_to_string(dir.join(SUCCESS_FILE))
+        .ok()
+        .map(|s| s.trim().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::FixedPolicy;
+
+    fn config() -> CellConfig {
+        CellConfig {
+            experiment: Experiment::Basic,
+            algo: Algo::Fixed(FixedPolicy::FlatOut),
+            variant: Variant::None,
+            section: "up-3".into(),
+            seed: 1,
+            training_episodes: 0,
+            execution_episodes: 2,
+            line_file: "lines/x.toml".into(),
+            line_sha256: "ab".into(),
+            env: EnvConfig::default(),
+        }
+    }
+
+    #[test]
+    fn canonical_toml_writes_every_setting_and_round_trips_the_env() {
+        let text = config().canonical_toml();
+        assert!(text.contains("algo = \"flat-out\""), "{text}");
+        assert!(text.contains("speed_floor_kmh = 1.0"), "{text}");
+        assert!(text.contains("traction_energy = 3.0"), "{text}");
+        #[derive(Deserialize)]
+        struct Back {
+            env: EnvConfig,
+        }
+        let back: Back = toml::from_str(&text).unwrap();
+        assert_eq!(back.env, EnvConfig::default());
+    }
+
+    #[test]
+    fn the_key_moves_with_config_and_version_only() {
+        let a = Cell::new(config());
+        assert_eq!(a.key, Cell::new(config()).key);
+        let mut c = config();
+        c.env.reward.comfort_penalty = 11.0;
+        assert_ne!(a.key, Cell::new(c).key);
+        assert_ne!(a.key, cell_key(&a.config_toml, "9.9.9"));
+        assert_eq!(a.key.len(), 64);
+    }
+
+    #[test]
+    fn partitions_are_hive_style() {
+        assert_eq!(
+            config().partition_dir(),
+            PathBuf::from("experiment=basic/algo=flat-out/variant=none/section=up-3/seed=1")
+        );
+    }
+}

@@ -1,0 +1,525 @@
+//! The pipeline file: raw serde structs (`deny_unknown_fields`) validated into a [`Plan`] of
+//! cells. A cell is one (experiment, algorithm, variant, section, seed) with its budgets and the
+//! resolved environment settings. Every rejection names the file, the key and the problem.
+//!
+//! ```toml
+//! name = "quick"                        # optional; default: the file stem
+//! experiment = "basic"                  # basic | transfer | robustness | ablation
+//! line = "lines/chengdu-line17.toml"    # relative to this file
+//! [grid]
+//! sections = ["up-1", "down-3"]
+//! algos = ["flat-out", "switching:1200"] # sac | ddpg | optimal | flat-out | switching:<m> | constant:<a>
+//! variants = ["drl", "shield", "ssa"]    # only with sac / ddpg
+//! seeds = [1, 2]
+//! [budget]
+//! episodes = 500                         # training episodes (learning algorithms)
+//! execution_episodes = 10
+//! [budget.per_algo.ddpg]
+//! episodes = 400
+//! [env]                                  # any env::EnvConfig setting, e.g. dx_m, reward.*
+//! ```
+//!
+//! Validation checks everything it can before it checks availability, so a pipeline whose only
+//! problem is an algorithm or experiment kind this build lacks says exactly that.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::cell::{Cell, CellConfig};
+use super::runner::runner_for;
+use super::PipelineError;
+use crate::env::{EnvConfig, TrainEnv};
+use crate::line::Line;
+use crate::policy::FixedPolicy;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPipeline {
+    name: Option<String>,
+    #[allow(dead_code)] // free text for readers of the file
+    description: Option<String>,
+    experiment: String,
+    line: String,
+    grid: RawGrid,
+    budget: RawBudget,
+    #[serde(default)]
+    env: EnvConfig,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGrid {
+    sections: Vec<String>,
+    algos: Vec<String>,
+    variants: Option<Vec<String>>,
+    seeds: Vec<i64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBudget {
+    episodes: Option<i64>,
+    execution_episodes: i64,
+    #[serde(default)]
+    per_algo: BTreeMap<String, RawAlgoBudget>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAlgoBudget {
+    episodes: Option<i64>,
+    execution_episodes: Option<i64>,
+}
+
+/// The experiment kinds of the paper's section V.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Experiment {
+    /// Training then execution on each section (Tables III-IV).
+    Basic,
+    /// A network trained on one section executed on another (Table V).
+    Transfer,
+    /// Execution under disturbed actions (epsilon_r, delta_r).
+    Robustness,
+    /// The additional actor's design varied.
+    Ablation,
+}
+
+impl Experiment {
+    const ALL: [(&'static str, Experiment); 4] = [
+        ("basic", Experiment::Basic),
+        ("transfer", Experiment::Transfer),
+        ("robustness", Experiment::Robustness),
+        ("ablation", Experiment::Ablation),
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        Experiment::ALL
+            .iter()
+            .find(|(_, e)| *e == self)
+            .map(|(n, _)| *n)
+            .expect("every kind is listed")
+    }
+
+    fn parse(text: &str) -> Option<Experiment> {
+        Experiment::ALL
+            .iter()
+            .find(|(n, _)| *n == text)
+            .map(|(_, e)| *e)
+    }
+
+    /// Only the basic experiment exists until the agents land.
+    fn available(self) -> bool {
+        self == Experiment::Basic
+    }
+}
+
+/// What chooses the actions in a cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Algo {
+    Sac,
+    Ddpg,
+    /// The dynamic-programming minimum-energy baseline.
+    Optimal,
+    Fixed(FixedPolicy),
+}
+
+impl Algo {
+    fn parse(text: &str) -> Result<Algo, String> {
+        match text {
+            "sac" => Ok(Algo::Sac),
+            "ddpg" => Ok(Algo::Ddpg),
+            "optimal" => Ok(Algo::Optimal),
+            _ if text == "flat-out" || text.contains(':') => {
+                text.parse::<FixedPolicy>().map(Algo::Fixed)
+            }
+            _ => Err(format!(
+                "unknown algorithm `{text}` (known: sac, ddpg, optimal, flat-out, \
+                 switching:<coast_from_m>, constant:<a>)"
+            )),
+        }
+    }
+
+    /// Learning algorithms train for `episodes` and come in variants.
+    pub fn learns(self) -> bool {
+        matches!(self, Algo::Sac | Algo::Ddpg)
+    }
+}
+
+impl fmt::Display for Algo {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Algo::Sac => write!(f, "sac"),
+            Algo::Ddpg => write!(f, "ddpg"),
+            Algo::Optimal => write!(f, "optimal"),
+            Algo::Fixed(p) => write!(f, "{p}"),
+        }
+    }
+}
+
+impl Serialize for Algo {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.to_string())
+    }
+}
+
+/// How a learning agent is wrapped (the paper's three columns); `none` for the rest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// The plain agent.
+    Drl,
+    /// The agent behind the post-posed shield.
+    Shield,
+    /// Shield, searching tree and additional actor.
+    Ssa,
+    /// Not a learning algorithm: nothing to wrap.
+    None,
+}
+
+impl Variant {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Variant::Drl => "drl",
+            Variant::Shield => "shield",
+            Variant::Ssa => "ssa",
+            Variant::None => "none",
+        }
+    }
+
+    fn parse(text: &str) -> Option<Variant> {
+        [Variant::Drl, Variant::Shield, Variant::Ssa]
+            .into_iter()
+            .find(|v| v.as_str() == text)
+    }
+}
+
+/// A validated pipeline: its name, the line and the cells in a fixed order.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub name: String,
+    pub file: PathBuf,
+    pub line: Arc<Line>,
+    pub cells: Vec<Cell>,
+}
+
+impl Plan {
+    /// Reads and validates a pipeline file.
+    pub fn load(path: &Path) -> Result<Plan, PipelineError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PipelineError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Plan::parse(&text, path)
+    }
+
+    /// Parses and validates pipeline text; `file` names it in errors and anchors the line path.
+    pub fn parse(text: &str, file: &Path) -> Result<Plan, PipelineError> {
+        let raw: RawPipeline = toml::from_str(text).map_err(|e| PipelineError::Parse {
+            file: file.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        Validator { file }.plan(raw)
+    }
+}
+
+struct Validator<'a> {
+    file: &'a Path,
+}
+
+/// Budgets after the per-algorithm overrides.
+struct Budget {
+    training: u32,
+    execution: u32,
+}
+
+impl Validator<'_> {
+    fn err(&self, key: impl Into<String>, problem: impl Into<String>) -> PipelineError {
+        PipelineError::Invalid {
+            file: self.file.to_path_buf(),
+            key: key.into(),
+            problem: problem.into(),
+        }
+    }
+
+    fn plan(&self, raw: RawPipeline) -> Result<Plan, PipelineError> {
+        let name = self.name(raw.name.as_deref())?;
+        let experiment = Experiment::parse(&raw.experiment).ok_or_else(|| {
+            self.err(
+                "experiment",
+                format!(
+                    "unknown experiment kind `{}` (known: basic, transfer, robustness, ablation)",
+                    raw.experiment
+                ),
+            )
+        })?;
+        let (line, line_sha256) = self.line(&raw.line)?;
+        let sections = self.sections(&raw.grid.sections, &line)?;
+        let algos = self.algos(&raw.grid.algos)?;
+        let variants = self.variants(raw.grid.variants.as_deref(), &algos)?;
+        let seeds = self.seeds(&raw.grid.seeds)?;
+        let budgets = self.budgets(&raw.budget, &algos)?;
+        for id in &sections {
+            let section = line.section(id).expect("checked above");
+            TrainEnv::new(section, line.vehicle(), &raw.env).map_err(|e| match e {
+                crate::env::EnvError::Config { section, key, problem } => {
+                    self.err(format!("env.{key}"), format!("section {section}: {problem}"))
+                }
+                other => self.err("env", other.to_string()),
+            })?;
+        }
+        // Availability last: a pipeline written for agents that have not landed fails only here.
+        if !experiment.available() {
+            return Err(self.err(
+                "experiment",
+                format!(
+                    "`{}` experiments are not available in this build (they need the trained \
+                     agents); available: basic",
+                    experiment.as_str()
+                ),
+            ));
+        }
+        for (i, algo) in algos.iter().enumerate() {
+            if let Err(why) = runner_for(*algo) {
+                return Err(self.err(format!("grid.algos[{i}]"), why.to_string()));
+            }
+        }
+        let mut cells = Vec::new();
+        for (algo, budget) in algos.iter().zip(&budgets) {
+            let algo_variants: &[Variant] = if algo.learns() {
+                &variants
+            } else {
+                &[Variant::None]
+            };
+            for &variant in algo_variants {
+                for section in &sections {
+                    for &seed in &seeds {
+                        cells.push(Cell::new(CellConfig {
+                            experiment,
+                            algo: *algo,
+                            variant,
+                            section: section.clone(),
+                            seed,
+                            training_episodes: budget.training,
+                            execution_episodes: budget.execution,
+                            line_file: raw.line.clone(),
+                            line_sha256: line_sha256.clone(),
+                            env: raw.env.clone(),
+                        }));
+                    }
+                }
+            }
+        }
+        Ok(Plan {
+            name,
+            file: self.file.to_path_buf(),
+            line: Arc::new(line),
+            cells,
+        })
+    }
+
+    fn name(&self, name: Option<&str>) -> Result<String, PipelineError> {
+        let name = match name {
+            Some(n) => n.to_string(),
+            None => self
+                .file
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        };
+        let ok = !name.is_empty()
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if !ok {
+            return Err(self.err(
+                "name",
+                format!("`{name}` must be a non-empty name of letters, digits, `-` and `_` (it names the results folder)"),
+            ));
+        }
+        Ok(name)
+    }
+
+    fn line(&self, path: &str) -> Result<(Line, String), PipelineError> {
+        let base = self.file.parent().unwrap_or(Path::new(""));
+        let full = base.join(path);
+        let text = std::fs::read_to_string(&full).map_err(|e| {
+            self.err(
+                "line",
+                format!("cannot read the line file {}: {e}", full.display()),
+            )
+        })?;
+        let line = Line::parse(&text, &full).map_err(|source| PipelineError::Line {
+            file: self.file.to_path_buf(),
+            source,
+        })?;
+        let sha = Sha256::digest(text.as_bytes());
+        Ok((line, hex(&sha)))
+    }
+
+    fn sections(&self, ids: &[String], line: &Line) -> Result<Vec<String>, PipelineError> {
+        if ids.is_empty() {
+            return Err(self.err("grid.sections", "the grid is empty: list at least one section"));
+        }
+        let mut seen = BTreeSet::new();
+        for (i, id) in ids.iter().enumerate() {
+            let key = format!("grid.sections[{i}]");
+            if line.section(id).is_err() {
+                let known: Vec<&str> = line.sections().iter().map(|s| s.id.as_str()).collect();
+                return Err(self.err(
+                    key,
+                    format!("unknown section `{id}` (known: {})", known.join(", ")),
+                ));
+            }
+            if !seen.insert(id) {
+                return Err(self.err(key, format!("section `{id}` is listed twice")));
+            }
+        }
+        Ok(ids.to_vec())
+    }
+
+    fn algos(&self, names: &[String]) -> Result<Vec<Algo>, PipelineError> {
+        if names.is_empty() {
+            return Err(self.err("grid.algos", "the grid is empty: list at least one algorithm"));
+        }
+        let mut seen = BTreeSet::new();
+        let mut algos = Vec::new();
+        for (i, name) in names.iter().enumerate() {
+            let key = format!("grid.algos[{i}]");
+            let algo = Algo::parse(name).map_err(|p| self.err(&key, p))?;
+            if !seen.insert(algo.to_string()) {
+                return Err(self.err(key, format!("algorithm `{name}` is listed twice")));
+            }
+            algos.push(algo);
+        }
+        Ok(algos)
+    }
+
+    fn variants(
+        &self,
+        names: Option<&[String]>,
+        algos: &[Algo],
+    ) -> Result<Vec<Variant>, PipelineError> {
+        let learns = algos.iter().any(|a| a.learns());
+        let Some(names) = names else {
+            if learns {
+                return Err(self.err(
+                    "grid.variants",
+                    "missing: sac and ddpg need variants (drl, shield, ssa)",
+                ));
+            }
+            return Ok(Vec::new());
+        };
+        if !learns {
+            return Err(self.err(
+                "grid.variants",
+                "only the learning algorithms (sac, ddpg) have variants; remove the key or add one",
+            ));
+        }
+        if names.is_empty() {
+            return Err(self.err("grid.variants", "the grid is empty: list at least one variant"));
+        }
+        let mut variants = Vec::new();
+        for (i, name) in names.iter().enumerate() {
+            let key = format!("grid.variants[{i}]");
+            let v = Variant::parse(name).ok_or_else(|| {
+                self.err(&key, format!("unknown variant `{name}` (known: drl, shield, ssa)"))
+            })?;
+            if variants.contains(&v) {
+                return Err(self.err(key, format!("variant `{name}` is listed twice")));
+            }
+            variants.push(v);
+        }
+        Ok(variants)
+    }
+
+    fn seeds(&self, seeds: &[i64]) -> Result<Vec<u64>, PipelineError> {
+        if seeds.is_empty() {
+            return Err(self.err("grid.seeds", "the grid is empty: list at least one seed"));
+        }
+        let mut out: Vec<u64> = Vec::new();
+        for (i, &s) in seeds.iter().enumerate() {
+            let key = format!("grid.seeds[{i}]");
+            let seed = u64::try_from(s)
+                .map_err(|_| self.err(&key, format!("seed {s} must not be negative")))?;
+            if out.contains(&seed) {
+                return Err(self.err(key, format!("seed {s} is listed twice")));
+            }
+            out.push(seed);
+        }
+        Ok(out)
+    }
+
+    fn count(&self, key: &str, value: i64, at_least: i64) -> Result<u32, PipelineError> {
+        if value < at_least {
+            return Err(self.err(
+                key,
+                format!("{value} must be at least {at_least} (a number of episodes)"),
+            ));
+        }
+        u32::try_from(value).map_err(|_| self.err(key, format!("{value} is too large")))
+    }
+
+    fn budgets(&self, raw: &RawBudget, algos: &[Algo]) -> Result<Vec<Budget>, PipelineError> {
+        let execution = self.count("budget.execution_episodes", raw.execution_episodes, 1)?;
+        let training = raw
+            .episodes
+            .map(|e| self.count("budget.episodes", e, 1))
+            .transpose()?;
+        let names: Vec<String> = algos.iter().map(|a| a.to_string()).collect();
+        for (name, over) in &raw.per_algo {
+            let prefix = format!("budget.per_algo.{name}");
+            let Some(algo) = algos.iter().find(|a| a.to_string() == *name) else {
+                return Err(self.err(
+                    prefix,
+                    format!("`{name}` is not in grid.algos ({})", names.join(", ")),
+                ));
+            };
+            if over.episodes.is_some() && !algo.learns() {
+                return Err(self.err(
+                    format!("{prefix}.episodes"),
+                    format!("`{name}` does not train: only sac and ddpg take training episodes"),
+                ));
+            }
+        }
+        algos
+            .iter()
+            .map(|algo| {
+                let name = algo.to_string();
+                let over = raw.per_algo.get(&name);
+                let prefix = format!("budget.per_algo.{name}");
+                let execution = match over.and_then(|o| o.execution_episodes) {
+                    Some(e) => self.count(&format!("{prefix}.execution_episodes"), e, 1)?,
+                    None => execution,
+                };
+                let training = if algo.learns() {
+                    match over.and_then(|o| o.episodes) {
+                        Some(e) => self.count(&format!("{prefix}.episodes"), e, 1)?,
+                        None => training.ok_or_else(|| {
+                            self.err(
+                                "budget.episodes",
+                                format!("missing: `{name}` trains and needs a number of training episodes"),
+                            )
+                        })?,
+                    }
+                } else {
+                    0
+                };
+                Ok(Budget {
+                    training,
+                    execution,
+                })
+            })
+            .collect()
+    }
+}
+
+/// Lower-case hex of a digest.
+pub(crate) fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}

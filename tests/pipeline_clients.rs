@@ -1,0 +1,91 @@
+//! The results tree read by real clients: pyarrow (dataset with hive partitioning, file
+//! metadata) and DuckDB (`read_parquet(..., hive_partitioning = true)`). Needs Python with
+//! `pyarrow` and `duckdb` (`.ci/run` installs them from PyPI); without them the test fails when
+//! `CI=true` and is skipped with a note otherwise.
+
+mod pipeline_support;
+
+use std::process::Command;
+
+use pipeline_support::*;
+
+const CHECK: &str = r#"
+import sys, json
+import pyarrow.dataset as ds, pyarrow.parquet as pq, duckdb
+root, expected = sys.argv[1], json.loads(sys.argv[2])
+for table, rows in expected["rows"].items():
+    d = ds.dataset(root, format="parquet", partitioning="hive",
+                   exclude_invalid_files=True)
+    files = [f for f in d.files if f.endswith("/" + table + ".parquet")]
+    t = ds.dataset(files, format="parquet", partitioning="hive",
+                   partition_base_dir=root).to_table()
+    assert t.num_rows == rows, (table, t.num_rows, rows)
+    for col in ("experiment", "algo", "variant", "section", "seed"):
+        assert col in t.column_names, (table, col, t.column_names)
+    n = duckdb.sql(f"select count(*) from read_parquet('{root}/**/{table}.parquet', "
+                   "hive_partitioning = true)").fetchone()[0]
+    assert n == rows, ("duckdb", table, n, rows)
+per_algo = duckdb.sql(f"select algo, count(*) from read_parquet('{root}/**/episodes.parquet', "
+                      "hive_partitioning = true) group by algo order by algo").fetchall()
+assert per_algo == [tuple(x) for x in expected["per_algo"]], per_algo
+energy = duckdb.sql(f"select count(*) from read_parquet('{root}/**/episodes.parquet', "
+                    "hive_partitioning = true) where energy_traction_kwh > 0 and section = 'up-3'").fetchone()[0]
+assert energy == expected["up3_episodes"], energy
+for f in files:
+    meta = {k.decode(): v.decode() for k, v in pq.read_metadata(f).metadata.items()}
+    assert meta["ssa_drl.table"] == "timings", meta
+    assert meta["ssa_drl.version"] == expected["version"], meta
+    assert len(meta["ssa_drl.cell_key"]) == 64, meta
+    assert 'section = "' in meta["ssa_drl.cell_config"], meta
+    for key in ("git_commit", "git_dirty", "seed", "started_at", "finished_at", "host", "schema_version"):
+        assert meta["ssa_drl." + key], key
+print("clients ok", len(files), "cells")
+"#;
+
+fn python_has_clients() -> bool {
+    Command::new("python3")
+        .args(["-c", "import pyarrow, duckdb"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false)
+}
+
+#[test]
+fn pyarrow_and_duckdb_read_the_results_tree() {
+    if !python_has_clients() {
+        if std::env::var("CI").as_deref() == Ok("true") {
+            panic!("CI=true but python3 cannot import pyarrow and duckdb: run `pip install pyarrow duckdb`");
+        }
+        eprintln!("note: skipping the pyarrow/DuckDB check (python3 lacks pyarrow or duckdb; `pip install pyarrow duckdb`)");
+        return;
+    }
+    let dir = temp_dir("clients");
+    let pipeline = write_pipeline(&dir, &["up-1", "up-3"], &["flat-out", "constant:0.4"], &[1, 2], 3, "");
+    let results = dir.join("r");
+    run_ok(&["run", pipeline.to_str().unwrap(), "--results", results.to_str().unwrap(), "--quiet"]);
+    let steps: usize = parquet_files(&results)
+        .iter()
+        .filter(|p| p.ends_with("steps.parquet"))
+        .map(|p| read_batches(&results.join(p)).iter().map(|b| b.num_rows()).sum::<usize>())
+        .sum();
+    assert!(steps > 0);
+    let cells = 2 * 2 * 2;
+    let expected = format!(
+        r#"{{"rows": {{"episodes": {}, "steps": {steps}, "interventions": 0, "timings": {cells}}},
+            "per_algo": [["constant:0.4", 12], ["flat-out", 12]], "up3_episodes": 12,
+            "version": "{}"}}"#,
+        cells * 3,
+        env!("CARGO_PKG_VERSION")
+    );
+    let out = Command::new("python3")
+        .args(["-c", CHECK, results.to_str().unwrap(), &expected])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("clients ok 8 cells"));
+}

@@ -1,0 +1,155 @@
+//! Shared helpers of the pipeline tests: the binary, temporary folders, small pipelines and
+//! reading the results tree back.
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use arrow_array::RecordBatch;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::file::reader::{FileReader, SerializedFileReader};
+
+pub const LINE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines/lines/chengdu-line17.toml");
+
+pub fn ssa_drl() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ssa-drl"))
+}
+
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = ssa_drl().args(args).output().expect("the binary runs");
+    assert!(
+        out.status.success(),
+        "ssa-drl {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// A fresh, empty folder for one test.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ssa-drl-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A basic pipeline over fixed policies, written into `dir`; `extra` is appended.
+pub fn write_pipeline(
+    dir: &Path,
+    sections: &[&str],
+    algos: &[&str],
+    seeds: &[u64],
+    execution_episodes: u32,
+    extra: &str,
+) -> PathBuf {
+    let list = |xs: &[&str]| {
+        xs.iter()
+            .map(|x| format!("\"{x}\""))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let seeds: Vec<String> = seeds.iter().map(|s| s.to_string()).collect();
+    let text = format!(
+        "name = \"t\"\nexperiment = \"basic\"\nline = \"{LINE}\"\n[grid]\nsections = [{}]\n\
+         algos = [{}]\nseeds = [{}]\n[budget]\nexecution_episodes = {execution_episodes}\n{extra}",
+        list(sections),
+        list(algos),
+        seeds.join(", ")
+    );
+    let path = dir.join("t.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Every visible `*.parquet` under `dir`, relative paths sorted.
+pub fn parquet_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap().flatten() {
+            let path = entry.path();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if path.is_dir() {
+                stack.push(path);
+            } else if name.ends_with(".parquet") && !name.starts_with('.') {
+                out.push(path.strip_prefix(dir).unwrap().to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Every file name under `dir` (relative), for leftovers checks.
+pub fn all_files(dir: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                out.push(path.strip_prefix(dir).unwrap().display().to_string());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Opens a Parquet file fully (footer and every row group): panics on a truncated file.
+pub fn read_batches(path: &Path) -> Vec<RecordBatch> {
+    let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(path).unwrap())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .build()
+        .unwrap();
+    reader
+        .map(|b| b.unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+        .collect()
+}
+
+/// The key-value metadata of a Parquet file.
+pub fn metadata(path: &Path) -> BTreeMap<String, String> {
+    let reader = SerializedFileReader::new(File::open(path).unwrap()).unwrap();
+    reader
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .map(|kv| {
+            kv.iter()
+                .map(|k| (k.key.clone(), k.value.clone().unwrap_or_default()))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Columns that hold measured wall time, which no two runs share.
+const WALL_TIME_COLUMNS: [&str; 2] = ["wall_time_s", "steps_per_s"];
+
+/// Every table under `dir` with its rows, wall-time columns removed: what must be identical
+/// between runs of the same pipeline.
+pub fn deterministic_rows(dir: &Path) -> BTreeMap<PathBuf, Vec<RecordBatch>> {
+    parquet_files(dir)
+        .into_iter()
+        .map(|rel| {
+            let batches = read_batches(&dir.join(&rel))
+                .into_iter()
+                .map(|b| {
+                    let keep: Vec<usize> = (0..b.num_columns())
+                        .filter(|&i| !WALL_TIME_COLUMNS.contains(&b.schema().field(i).name().as_str()))
+                        .collect();
+                    b.project(&keep).unwrap()
+                })
+                .collect();
+            (rel, batches)
+        })
+        .collect()
+}
+
+pub fn stdout(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
