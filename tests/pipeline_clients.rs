@@ -23,13 +23,13 @@ for table, rows in expected["rows"].items():
     for col in ("experiment", "algo", "variant", "section", "seed"):
         assert col in t.column_names, (table, col, t.column_names)
     n = duckdb.sql(f"select count(*) from read_parquet('{root}/**/{table}.parquet', "
-                   "hive_partitioning = true)").fetchone()[0]
+                   "hive_partitioning = true)").fetchall()[0][0]
     assert n == rows, ("duckdb", table, n, rows)
 per_algo = duckdb.sql(f"select algo, count(*) from read_parquet('{root}/**/episodes.parquet', "
                       "hive_partitioning = true) group by algo order by algo").fetchall()
 assert per_algo == [tuple(x) for x in expected["per_algo"]], per_algo
 energy = duckdb.sql(f"select count(*) from read_parquet('{root}/**/episodes.parquet', "
-                    "hive_partitioning = true) where energy_traction_kwh > 0 and section = 'up-3'").fetchone()[0]
+                    "hive_partitioning = true) where energy_traction_kwh > 0 and section = 'up-3'").fetchall()[0][0]
 assert energy == expected["up3_episodes"], energy
 for f in files:
     meta = {k.decode(): v.decode() for k, v in pq.read_metadata(f).metadata.items()}
@@ -60,13 +60,31 @@ fn pyarrow_and_duckdb_read_the_results_tree() {
         return;
     }
     let dir = temp_dir("clients");
-    let pipeline = write_pipeline(&dir, &["up-1", "up-3"], &["flat-out", "constant:0.4"], &[1, 2], 3, "");
+    let pipeline = write_pipeline(
+        &dir,
+        &["up-1", "up-3"],
+        &["flat-out", "constant:0.4"],
+        &[1, 2],
+        3,
+        "",
+    );
     let results = dir.join("r");
-    run_ok(&["run", pipeline.to_str().unwrap(), "--results", results.to_str().unwrap(), "--quiet"]);
+    run_ok(&[
+        "run",
+        pipeline.to_str().unwrap(),
+        "--results",
+        results.to_str().unwrap(),
+        "--quiet",
+    ]);
     let steps: usize = parquet_files(&results)
         .iter()
         .filter(|p| p.ends_with("steps.parquet"))
-        .map(|p| read_batches(&results.join(p)).iter().map(|b| b.num_rows()).sum::<usize>())
+        .map(|p| {
+            read_batches(&results.join(p))
+                .iter()
+                .map(|b| b.num_rows())
+                .sum::<usize>()
+        })
         .sum();
     assert!(steps > 0);
     let cells = 2 * 2 * 2;

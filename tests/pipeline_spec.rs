@@ -27,7 +27,11 @@ fn parse(text: &str) -> Result<Plan, String> {
 }
 
 fn with(from: &str, to: &str) -> String {
-    assert_eq!(BASE.matches(from).count(), 1, "fixture `{from}` is not unique");
+    assert_eq!(
+        BASE.matches(from).count(),
+        1,
+        "fixture `{from}` is not unique"
+    );
     BASE.replacen(from, to, 1)
 }
 
@@ -60,10 +64,22 @@ fn the_base_case_is_valid_and_expands_the_grid() {
 
 #[test]
 fn unknown_keys_are_rejected_by_name() {
-    rejects(&with("name = \"t\"", "name = \"t\"\ncolour = 3"), "colour", "unknown field");
-    rejects(&with("seeds = [1, 2]", "seeds = [1, 2]\nsweep = 1"), "sweep", "unknown field");
+    rejects(
+        &with("name = \"t\"", "name = \"t\"\ncolour = 3"),
+        "colour",
+        "unknown field",
+    );
+    rejects(
+        &with("seeds = [1, 2]", "seeds = [1, 2]\nsweep = 1"),
+        "sweep",
+        "unknown field",
+    );
     rejects(&format!("{BASE}[env]\ndx = 3.0\n"), "dx", "unknown field");
-    rejects(&format!("{BASE}[env.reward]\nenergy = 1.0\n"), "energy", "unknown field");
+    rejects(
+        &format!("{BASE}[env.reward]\nenergy = 1.0\n"),
+        "energy",
+        "unknown field",
+    );
     rejects(
         &format!("{BASE}[budget.per_algo.flat-out]\nbudget = 1\n"),
         "budget",
@@ -73,15 +89,31 @@ fn unknown_keys_are_rejected_by_name() {
 
 #[test]
 fn missing_keys_are_named() {
-    rejects(&with("experiment = \"basic\"\n", ""), "experiment", "missing field");
-    rejects(&with("line = \"lines/chengdu-line17.toml\"\n", ""), "line", "missing field");
+    rejects(
+        &with("experiment = \"basic\"\n", ""),
+        "experiment",
+        "missing field",
+    );
+    rejects(
+        &with("line = \"lines/chengdu-line17.toml\"\n", ""),
+        "line",
+        "missing field",
+    );
     rejects(&with("seeds = [1, 2]\n", ""), "seeds", "missing field");
 }
 
 #[test]
 fn bad_names_and_experiment_kinds() {
-    rejects(&with("name = \"t\"", "name = \"a/b\""), "name", "letters, digits");
-    rejects(&with("\"basic\"", "\"survey\""), "experiment", "unknown experiment kind `survey`");
+    rejects(
+        &with("name = \"t\"", "name = \"a/b\""),
+        "name",
+        "letters, digits",
+    );
+    rejects(
+        &with("\"basic\"", "\"survey\""),
+        "experiment",
+        "unknown experiment kind `survey`",
+    );
     for kind in ["transfer", "robustness", "ablation"] {
         rejects(
             &with("\"basic\"", &format!("\"{kind}\"")),
@@ -93,12 +125,20 @@ fn bad_names_and_experiment_kinds() {
 
 #[test]
 fn the_line_file_must_exist_and_be_valid() {
-    rejects(&with("lines/chengdu-line17.toml", "lines/nowhere.toml"), "line", "cannot read");
+    rejects(
+        &with("lines/chengdu-line17.toml", "lines/nowhere.toml"),
+        "line",
+        "cannot read",
+    );
 }
 
 #[test]
 fn sections_must_exist_and_not_repeat() {
-    rejects(&with("[\"up-1\", \"down-3\"]", "[]"), "grid.sections", "the grid is empty");
+    rejects(
+        &with("[\"up-1\", \"down-3\"]", "[]"),
+        "grid.sections",
+        "the grid is empty",
+    );
     rejects(
         &with("[\"up-1\", \"down-3\"]", "[\"up-1\", \"up-9\"]"),
         "grid.sections[1]",
@@ -115,30 +155,60 @@ fn sections_must_exist_and_not_repeat() {
 fn algorithms_must_be_known_valid_and_available() {
     let algos = "[\"flat-out\", \"switching:900\"]";
     rejects(&with(algos, "[]"), "grid.algos", "the grid is empty");
-    rejects(&with(algos, "[\"ppo\"]"), "grid.algos[0]", "unknown algorithm `ppo`");
+    rejects(
+        &with(algos, "[\"ppo\"]"),
+        "grid.algos[0]",
+        "unknown algorithm `ppo`",
+    );
     rejects(&with(algos, "[\"constant:3\"]"), "grid.algos[0]", "[-1, 1]");
-    rejects(&with(algos, "[\"switching:x\"]"), "grid.algos[0]", "not a number");
-    rejects(&with(algos, "[\"flat-out\", \"flat-out\"]"), "grid.algos[1]", "listed twice");
+    rejects(
+        &with(algos, "[\"switching:x\"]"),
+        "grid.algos[0]",
+        "not a number",
+    );
+    rejects(
+        &with(algos, "[\"flat-out\", \"flat-out\"]"),
+        "grid.algos[1]",
+        "listed twice",
+    );
     rejects(
         &with(algos, "[\"flat-out\", \"optimal\"]"),
         "grid.algos[1]",
         "`optimal` is not available in this build",
     );
     for algo in ["sac", "ddpg"] {
-        let text = with(algos, &format!("[\"{algo}\"]"))
-            .replacen("seeds = [1, 2]", "variants = [\"ssa\"]\nseeds = [1, 2]", 1);
-        rejects(&text, "grid.algos[0]", &format!("`{algo}` is not available in this build"));
+        let text = with(algos, &format!("[\"{algo}\"]")).replacen(
+            "seeds = [1, 2]",
+            "variants = [\"ssa\"]\nseeds = [1, 2]",
+            1,
+        );
+        rejects(
+            &text,
+            "grid.algos[0]",
+            &format!("`{algo}` is not available in this build"),
+        );
     }
 }
 
 #[test]
 fn variants_belong_to_learning_algorithms() {
-    let sac = with("[\"flat-out\", \"switching:900\"]", "[\"flat-out\", \"sac\"]");
+    let sac = with(
+        "[\"flat-out\", \"switching:900\"]",
+        "[\"flat-out\", \"sac\"]",
+    );
     rejects(&sac, "grid.variants", "missing: sac and ddpg need variants");
     let variants = |v: &str| sac.replacen("seeds =", &format!("variants = {v}\nseeds ="), 1);
     rejects(&variants("[]"), "grid.variants", "the grid is empty");
-    rejects(&variants("[\"drl\", \"ppo\"]"), "grid.variants[1]", "unknown variant `ppo`");
-    rejects(&variants("[\"drl\", \"drl\"]"), "grid.variants[1]", "listed twice");
+    rejects(
+        &variants("[\"drl\", \"ppo\"]"),
+        "grid.variants[1]",
+        "unknown variant `ppo`",
+    );
+    rejects(
+        &variants("[\"drl\", \"drl\"]"),
+        "grid.variants[1]",
+        "listed twice",
+    );
     rejects(
         &with("seeds =", "variants = [\"drl\"]\nseeds ="),
         "grid.variants",
@@ -149,7 +219,11 @@ fn variants_belong_to_learning_algorithms() {
 #[test]
 fn seeds_are_non_negative_and_distinct() {
     rejects(&with("[1, 2]", "[]"), "grid.seeds", "the grid is empty");
-    rejects(&with("[1, 2]", "[1, -2]"), "grid.seeds[1]", "must not be negative");
+    rejects(
+        &with("[1, 2]", "[1, -2]"),
+        "grid.seeds[1]",
+        "must not be negative",
+    );
     rejects(&with("[1, 2]", "[2, 2]"), "grid.seeds[1]", "listed twice");
 }
 
@@ -165,8 +239,11 @@ fn budgets_are_positive_counts() {
         "budget.execution_episodes",
         "0 must be at least 1",
     );
-    let sac = with("[\"flat-out\", \"switching:900\"]", "[\"sac\"]")
-        .replacen("seeds =", "variants = [\"drl\"]\nseeds =", 1);
+    let sac = with("[\"flat-out\", \"switching:900\"]", "[\"sac\"]").replacen(
+        "seeds =",
+        "variants = [\"drl\"]\nseeds =",
+        1,
+    );
     rejects(
         &sac.replacen("episodes = 20", "episodes = -5", 1),
         "budget.episodes",
@@ -196,20 +273,35 @@ fn budgets_are_positive_counts() {
         "{BASE}[budget.per_algo.\"switching:900\"]\nexecution_episodes = 7\n"
     ))
     .unwrap();
-    let sw = plan.cells.iter().find(|c| c.config.algo.to_string() == "switching:900");
+    let sw = plan
+        .cells
+        .iter()
+        .find(|c| c.config.algo.to_string() == "switching:900");
     assert_eq!(sw.unwrap().config.execution_episodes, 7);
 }
 
 #[test]
 fn env_overrides_are_checked_against_every_section() {
-    rejects(&format!("{BASE}[env]\ndx_m = -1.0\n"), "env.dx_m", "must be positive");
-    rejects(&format!("{BASE}[env]\ncoast_band = 1.5\n"), "env.coast_band", "[0, 1)");
+    rejects(
+        &format!("{BASE}[env]\ndx_m = -1.0\n"),
+        "env.dx_m",
+        "must be positive",
+    );
+    rejects(
+        &format!("{BASE}[env]\ncoast_band = 1.5\n"),
+        "env.coast_band",
+        "[0, 1)",
+    );
     rejects(
         &format!("{BASE}[env.reward]\ntraction_energy = -3.0\n"),
         "env.reward.traction_energy",
         "non-negative",
     );
-    rejects(&format!("{BASE}[env]\nmax_steps = 0\n"), "env.max_steps", "at least 1");
+    rejects(
+        &format!("{BASE}[env]\nmax_steps = 0\n"),
+        "env.max_steps",
+        "at least 1",
+    );
     let plan = parse(&format!("{BASE}[env]\ncoast_band = 0.05\n")).unwrap();
     assert!(plan.cells.iter().all(|c| c.config.env.coast_band == 0.05));
     assert!(plan.cells[0].config_toml.contains("coast_band = 0.05"));

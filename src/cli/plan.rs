@@ -48,7 +48,11 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
         runs += usize::from(what == "run");
         skipped_failed |= shard.owns(i) && decision == ssa_drl::pipeline::Decision::SkipFailed;
         let rel = dir.strip_prefix(&results).unwrap_or(&dir);
-        println!("{what:<5} {why:<44} {:<12} {}", &cell.key[..12], rel.display());
+        println!(
+            "{what:<5} {why:<44} {:<12} {}",
+            &cell.key[..12],
+            rel.display()
+        );
     }
     println!("{runs} of {} cells would run", plan.cells.len());
     let complete = runs == 0 && !skipped_failed;

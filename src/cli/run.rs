@@ -43,7 +43,10 @@ pub struct SelectArgs {
 }
 
 impl SelectArgs {
-    pub fn load(&self, pipeline: &std::path::Path) -> anyhow::Result<(Plan, PathBuf, Rerun, Shard)> {
+    pub fn load(
+        &self,
+        pipeline: &std::path::Path,
+    ) -> anyhow::Result<(Plan, PathBuf, Rerun, Shard)> {
         let plan = Plan::load(pipeline)?;
         let results = self
             .results
@@ -74,7 +77,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             if presses.fetch_add(1, Ordering::SeqCst) > 0 {
                 std::process::exit(130);
             }
-            eprintln!("stopping: running cells end at their next episode (Ctrl-C again to quit now)");
+            eprintln!(
+                "stopping: running cells end at their next episode (Ctrl-C again to quit now)"
+            );
             stop.store(true, Ordering::SeqCst);
         })
         .context("installing the Ctrl-C handler")?;

@@ -215,7 +215,12 @@ fn run_cell(
             state.status = Status::Done;
             state.write(dir)
         })
-        .and_then(|()| Ok(write_text_atomic(&dir.join(SUCCESS_FILE), &format!("{}\n", cell.key))?));
+        .and_then(|()| {
+            Ok(write_text_atomic(
+                &dir.join(SUCCESS_FILE),
+                &format!("{}\n", cell.key),
+            )?)
+        });
     match written {
         Ok(()) => Outcome::Done,
         Err(e) => record_failure(dir, state, e.to_string()),
@@ -310,12 +315,11 @@ impl Progress {
     }
 
     fn cell_bar(&self, dir: &Path, plan: &Plan, cell: &Cell) -> ProgressBar {
-        let total = u64::from(cell.config.training_episodes)
-            + u64::from(cell.config.execution_episodes);
+        let total =
+            u64::from(cell.config.training_episodes) + u64::from(cell.config.execution_episodes);
         let bar = self.multi.add(ProgressBar::new(total));
         bar.set_style(
-            ProgressStyle::with_template("  {msg} episodes {pos}/{len}")
-                .expect("a valid template"),
+            ProgressStyle::with_template("  {msg} episodes {pos}/{len}").expect("a valid template"),
         );
         let name = dir
             .components()
@@ -370,7 +374,12 @@ mod tests {
     #[test]
     fn shards_come_from_slurm_or_kubernetes() {
         let env = |pairs: &'static [(&'static str, &'static str)]| {
-            move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+            move |k: &str| {
+                pairs
+                    .iter()
+                    .find(|(n, _)| *n == k)
+                    .map(|(_, v)| v.to_string())
+            }
         };
         assert_eq!(Shard::from_env(env(&[])), Ok(None));
         assert_eq!(
@@ -382,7 +391,10 @@ mod tests {
             Ok(Some(Shard { index: 1, count: 3 }))
         );
         assert_eq!(
-            Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "2"), ("JOB_COMPLETIONS", "4")])),
+            Shard::from_env(env(&[
+                ("JOB_COMPLETION_INDEX", "2"),
+                ("JOB_COMPLETIONS", "4")
+            ])),
             Ok(Some(Shard { index: 2, count: 4 }))
         );
         assert!(Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "2")]))

@@ -267,9 +267,14 @@ impl Validator<'_> {
         for id in &sections {
             let section = line.section(id).expect("checked above");
             TrainEnv::new(section, line.vehicle(), &raw.env).map_err(|e| match e {
-                crate::env::EnvError::Config { section, key, problem } => {
-                    self.err(format!("env.{key}"), format!("section {section}: {problem}"))
-                }
+                crate::env::EnvError::Config {
+                    section,
+                    key,
+                    problem,
+                } => self.err(
+                    format!("env.{key}"),
+                    format!("section {section}: {problem}"),
+                ),
                 other => self.err("env", other.to_string()),
             })?;
         }
@@ -364,7 +369,10 @@ impl Validator<'_> {
 
     fn sections(&self, ids: &[String], line: &Line) -> Result<Vec<String>, PipelineError> {
         if ids.is_empty() {
-            return Err(self.err("grid.sections", "the grid is empty: list at least one section"));
+            return Err(self.err(
+                "grid.sections",
+                "the grid is empty: list at least one section",
+            ));
         }
         let mut seen = BTreeSet::new();
         for (i, id) in ids.iter().enumerate() {
@@ -385,7 +393,10 @@ impl Validator<'_> {
 
     fn algos(&self, names: &[String]) -> Result<Vec<Algo>, PipelineError> {
         if names.is_empty() {
-            return Err(self.err("grid.algos", "the grid is empty: list at least one algorithm"));
+            return Err(self.err(
+                "grid.algos",
+                "the grid is empty: list at least one algorithm",
+            ));
         }
         let mut seen = BTreeSet::new();
         let mut algos = Vec::new();
@@ -422,13 +433,19 @@ impl Validator<'_> {
             ));
         }
         if names.is_empty() {
-            return Err(self.err("grid.variants", "the grid is empty: list at least one variant"));
+            return Err(self.err(
+                "grid.variants",
+                "the grid is empty: list at least one variant",
+            ));
         }
         let mut variants = Vec::new();
         for (i, name) in names.iter().enumerate() {
             let key = format!("grid.variants[{i}]");
             let v = Variant::parse(name).ok_or_else(|| {
-                self.err(&key, format!("unknown variant `{name}` (known: drl, shield, ssa)"))
+                self.err(
+                    &key,
+                    format!("unknown variant `{name}` (known: drl, shield, ssa)"),
+                )
             })?;
             if variants.contains(&v) {
                 return Err(self.err(key, format!("variant `{name}` is listed twice")));

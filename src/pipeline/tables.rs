@@ -40,7 +40,10 @@ impl RunProvenance {
                 .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         };
         let commit = git(&["rev-parse", "HEAD"]);
-        let dirty = match (&commit, git(&["status", "--porcelain", "--untracked-files=no"])) {
+        let dirty = match (
+            &commit,
+            git(&["status", "--porcelain", "--untracked-files=no"]),
+        ) {
             (Some(_), Some(s)) => (!s.is_empty()).to_string(),
             _ => "unknown".to_string(),
         };
@@ -146,7 +149,12 @@ fn steps_batch(cell: &Cell, t: &CellTables) -> Result<RecordBatch, ResultsError>
     let algo = cell.config.algo.to_string();
     let trajectory = trajectory_batch(&cell.config.section, &algo, &transitions)?;
     let step_columns: Vec<usize> = (0..trajectory.num_columns())
-        .filter(|&i| !matches!(trajectory.schema().field(i).name().as_str(), "section" | "policy"))
+        .filter(|&i| {
+            !matches!(
+                trajectory.schema().field(i).name().as_str(),
+                "section" | "policy"
+            )
+        })
         .collect();
     let trajectory = trajectory
         .project(&step_columns)

@@ -11,7 +11,10 @@ use arrow_array::RecordBatch;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::file::reader::{FileReader, SerializedFileReader};
 
-pub const LINE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines/lines/chengdu-line17.toml");
+pub const LINE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/pipelines/lines/chengdu-line17.toml"
+);
 
 pub fn ssa_drl() -> Command {
     Command::new(env!("CARGO_BIN_EXE_ssa-drl"))
@@ -140,7 +143,9 @@ pub fn deterministic_rows(dir: &Path) -> BTreeMap<PathBuf, Vec<RecordBatch>> {
                 .into_iter()
                 .map(|b| {
                     let keep: Vec<usize> = (0..b.num_columns())
-                        .filter(|&i| !WALL_TIME_COLUMNS.contains(&b.schema().field(i).name().as_str()))
+                        .filter(|&i| {
+                            !WALL_TIME_COLUMNS.contains(&b.schema().field(i).name().as_str())
+                        })
                         .collect();
                     b.project(&keep).unwrap()
                 })
