@@ -69,13 +69,7 @@ fn pyarrow_and_duckdb_read_the_results_tree() {
         "",
     );
     let results = dir.join("r");
-    run_ok(&[
-        "run",
-        pipeline.to_str().unwrap(),
-        "--results",
-        results.to_str().unwrap(),
-        "--quiet",
-    ]);
+    run_pipeline_ok(&pipeline, &results, &[]);
     let steps: usize = parquet_files(&results)
         .iter()
         .filter(|p| p.ends_with("steps.parquet"))

@@ -1,9 +1,11 @@
 //! Running pipelines end to end through the binary: determinism across worker counts, resume
-//! after SIGKILL at random points, skipping done cells, the plan's reasons, provenance metadata.
+//! after SIGKILL at random points and after Ctrl-C, skipping done cells, the plan's reasons,
+//! shards, provenance metadata.
 
 mod pipeline_support;
 
 use std::path::Path;
+use std::process::Stdio;
 use std::time::Duration;
 
 use pipeline_support::*;
@@ -11,33 +13,14 @@ use ssa_drl::pipeline::cell::{cell_key, CellState, Status};
 
 const SECTIONS: [&str; 3] = ["up-1", "up-3", "down-2"];
 const ALGOS: [&str; 2] = ["flat-out", "switching:600"];
+const EIGHT: [&str; 8] = [
+    "up-1", "up-2", "up-3", "up-4", "up-5", "up-6", "up-7", "up-8",
+];
 
-fn run_into(pipeline: &Path, results: &Path, jobs: &str) -> String {
-    let out = run_ok(&[
-        "run",
-        pipeline.to_str().unwrap(),
-        "--results",
-        results.to_str().unwrap(),
-        "--jobs",
-        jobs,
-        "--quiet",
-    ]);
-    stdout(&out)
-}
-
-fn plan_lines(pipeline: &Path, results: &Path, extra: &[&str]) -> Vec<String> {
-    let mut args = vec![
-        "plan",
-        pipeline.to_str().unwrap(),
-        "--results",
-        results.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    stdout(&run_ok(&args))
-        .lines()
-        .filter(|l| l.starts_with("run ") || l.starts_with("skip "))
-        .map(String::from)
-        .collect()
+fn flat_out_cell(results: &Path, section: &str, seed: u64) -> std::path::PathBuf {
+    results.join(format!(
+        "experiment=basic/algo=flat-out/variant=none/section={section}/seed={seed}"
+    ))
 }
 
 #[test]
@@ -45,30 +28,27 @@ fn jobs_1_and_jobs_2_write_identical_rows() {
     let dir = temp_dir("determinism");
     let pipeline = write_pipeline(&dir, &SECTIONS, &ALGOS, &[1, 2], 3, "");
     let (a, b) = (dir.join("a"), dir.join("b"));
-    let summary = run_into(&pipeline, &a, "1");
+    let summary = run_pipeline_ok(&pipeline, &a, &["--jobs", "1"]);
     assert!(
         summary.contains("12 cells (shard 0/1): 12 ran"),
         "{summary}"
     );
-    run_into(&pipeline, &b, "2");
+    run_pipeline_ok(&pipeline, &b, &["--jobs", "2"]);
     let (rows_a, rows_b) = (deterministic_rows(&a), deterministic_rows(&b));
     assert_eq!(rows_a.len(), 12 * 4, "four tables per cell");
     assert_eq!(rows_a, rows_b);
     // Row counts follow the budgets: 3 execution episodes per cell, every step recorded.
-    let ep = Path::new("experiment=basic/algo=flat-out/variant=none/section=up-3/seed=1");
-    let episodes: usize = rows_a[&ep.join("episodes.parquet")]
-        .iter()
-        .map(|b| b.num_rows())
-        .sum();
-    assert_eq!(episodes, 3);
-    let steps: usize = rows_a[&ep.join("steps.parquet")]
-        .iter()
-        .map(|b| b.num_rows())
-        .sum();
-    assert_eq!(steps, 3 * 165, "up-3 has the paper's 165 steps");
-    // Same cells, same keys, in both trees.
+    let cell = flat_out_cell(Path::new(""), "up-3", 1);
+    let rows =
+        |table: &str| -> usize { rows_a[&cell.join(table)].iter().map(|b| b.num_rows()).sum() };
+    assert_eq!(rows("episodes.parquet"), 3);
+    assert_eq!(
+        rows("steps.parquet"),
+        3 * 165,
+        "up-3 has the paper's 165 steps"
+    );
     let key =
-        |root: &Path| metadata(&root.join(ep).join("steps.parquet"))["ssa_drl.cell_key"].clone();
+        |root: &Path| metadata(&root.join(&cell).join("steps.parquet"))["ssa_drl.cell_key"].clone();
     assert_eq!(key(&a), key(&b));
 }
 
@@ -77,8 +57,8 @@ fn every_file_carries_provenance() {
     let dir = temp_dir("provenance");
     let pipeline = write_pipeline(&dir, &["up-1"], &["flat-out"], &[7], 2, "");
     let results = dir.join("r");
-    run_into(&pipeline, &results, "1");
-    let cell = results.join("experiment=basic/algo=flat-out/variant=none/section=up-1/seed=7");
+    run_pipeline_ok(&pipeline, &results, &[]);
+    let cell = flat_out_cell(&results, "up-1", 7);
     let state = std::fs::read_to_string(cell.join("_cell.toml")).unwrap();
     let success = std::fs::read_to_string(cell.join("_SUCCESS")).unwrap();
     for table in ["episodes", "steps", "interventions", "timings"] {
@@ -91,7 +71,8 @@ fn every_file_carries_provenance() {
         assert_eq!(meta["ssa_drl.cell_key"], success.trim());
         assert!(state.contains(&meta["ssa_drl.cell_key"]));
         assert!(meta["ssa_drl.cell_config"].contains("section = \"up-1\""));
-        assert!(meta["ssa_drl.git_commit"].len() == 40 || meta["ssa_drl.git_commit"] == "unknown");
+        let commit = &meta["ssa_drl.git_commit"];
+        assert!(commit.len() == 40 || commit == "unknown", "{commit}");
         assert!(["true", "false", "unknown"].contains(&meta["ssa_drl.git_dirty"].as_str()));
         assert!(meta["ssa_drl.started_at"].ends_with('Z'));
         assert!(meta["ssa_drl.finished_at"] >= meta["ssa_drl.started_at"]);
@@ -109,41 +90,28 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
     let results = dir.join("r");
     let lines = plan_lines(&pipeline, &results, &[]);
     assert_eq!(lines.len(), 6);
-    assert!(
-        lines.iter().all(|l| l.starts_with("run   new")),
-        "{lines:?}"
-    );
-    run_into(&pipeline, &results, "2");
-    let file = results
-        .join("experiment=basic/algo=flat-out/variant=none/section=up-1/seed=1/episodes.parquet");
+    assert_all_start_with(&lines, "run   new");
+    run_pipeline_ok(&pipeline, &results, &[]);
+    let file = flat_out_cell(&results, "up-1", 1).join("episodes.parquet");
     let before = std::fs::metadata(&file).unwrap().modified().unwrap();
-    let again = run_into(&pipeline, &results, "2");
+    let again = run_pipeline_ok(&pipeline, &results, &[]);
     assert!(again.contains("0 ran, 6 already done"), "{again}");
     assert_eq!(
         std::fs::metadata(&file).unwrap().modified().unwrap(),
         before
     );
-    let lines = plan_lines(&pipeline, &results, &[]);
-    assert!(
-        lines.iter().all(|l| l.starts_with("skip  done")),
-        "{lines:?}"
-    );
-    let forced = plan_lines(&pipeline, &results, &["--force"]);
-    assert!(
-        forced.iter().all(|l| l.starts_with("run   forced")),
-        "{forced:?}"
+    assert_all_start_with(&plan_lines(&pipeline, &results, &[]), "skip  done");
+    assert_all_start_with(
+        &plan_lines(&pipeline, &results, &["--force"]),
+        "run   forced",
     );
 
     // Doctor the state files into each situation plan must recognise.
-    let cell = |s: &str| {
-        results.join(format!(
-            "experiment=basic/algo=flat-out/variant=none/section={s}/seed=1"
-        ))
-    };
     let rewrite = |s: &str, f: &dyn Fn(&mut CellState)| {
-        let mut state = CellState::read(&cell(s)).unwrap().unwrap();
+        let cell = flat_out_cell(&results, s, 1);
+        let mut state = CellState::read(&cell).unwrap().unwrap();
         f(&mut state);
-        state.write(&cell(s)).unwrap();
+        state.write(&cell).unwrap();
     };
     rewrite("up-1", &|st| {
         st.version = "0.0.0".into();
@@ -177,30 +145,14 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
         "{lines:?}"
     );
     // A failed cell makes the run fail until it is retried.
-    let out = ssa_drl()
-        .args([
-            "run",
-            pipeline.to_str().unwrap(),
-            "--results",
-            results.to_str().unwrap(),
-            "--quiet",
-        ])
-        .output()
-        .unwrap();
+    let out = run_pipeline(&pipeline, &results, &[]);
     assert!(!out.status.success());
+    let summary = stdout(&out);
     assert!(
-        stdout(&out).contains("2 ran, 3 already done, 0 failed, 1 failed before"),
-        "{}",
-        stdout(&out)
+        summary.contains("2 ran, 3 already done, 0 failed, 1 failed before"),
+        "{summary}"
     );
-    run_ok(&[
-        "run",
-        pipeline.to_str().unwrap(),
-        "--results",
-        results.to_str().unwrap(),
-        "--quiet",
-        "--rerun-failed",
-    ]);
+    run_pipeline_ok(&pipeline, &results, &["--rerun-failed"]);
 
     // A changed setting reruns every cell, with its reason.
     let changed = write_pipeline(
@@ -211,11 +163,7 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
         2,
         "[env]\ncoast_band = 0.01\n",
     );
-    let lines = plan_lines(&changed, &results, &[]);
-    assert!(
-        lines.iter().all(|l| l.starts_with("run   config changed")),
-        "{lines:?}"
-    );
+    assert_all_start_with(&plan_lines(&changed, &results, &[]), "run   config changed");
 }
 
 #[test]
@@ -224,35 +172,21 @@ fn shards_split_the_cells_and_together_cover_them() {
     let pipeline = write_pipeline(&dir, &SECTIONS, &ALGOS, &[1], 1, "");
     let results = dir.join("r");
     for shard in ["0/2", "1/2"] {
-        let out = stdout(&run_ok(&[
-            "run",
-            pipeline.to_str().unwrap(),
-            "--results",
-            results.to_str().unwrap(),
-            "--quiet",
-            "--shard",
-            shard,
-        ]));
-        assert!(out.contains("3 cells (shard"), "{out}");
+        let out = run_pipeline_ok(&pipeline, &results, &["--shard", shard]);
+        assert!(
+            out.contains(&format!("3 cells (shard {shard}): 3 ran")),
+            "{out}"
+        );
     }
+    assert_all_start_with(&plan_lines(&pipeline, &results, &[]), "skip  done");
     // The environment of a Slurm array task selects the shard the same way.
     let out = ssa_drl()
-        .args([
-            "plan",
-            pipeline.to_str().unwrap(),
-            "--results",
-            results.to_str().unwrap(),
-        ])
+        .args(args("plan", &pipeline, &results, &[]))
         .env("SLURM_ARRAY_TASK_ID", "1")
         .env("SLURM_ARRAY_TASK_COUNT", "2")
         .output()
         .unwrap();
     assert!(stdout(&out).contains("(shard 1/2)"), "{}", stdout(&out));
-    let lines = plan_lines(&pipeline, &results, &[]);
-    assert!(
-        lines.iter().all(|l| l.starts_with("skip  done")),
-        "{lines:?}"
-    );
 }
 
 /// A small deterministic generator for the kill delays (the test's own, seeded).
@@ -268,39 +202,34 @@ fn delays_ms(seed: u64, n: usize, max_ms: u64) -> Vec<u64> {
         .collect()
 }
 
+/// Every Parquet file under `dir` opens fully: nothing truncated.
+fn assert_all_readable(dir: &Path) {
+    if dir.exists() {
+        for rel in parquet_files(dir) {
+            read_batches(&dir.join(rel));
+        }
+    }
+}
+
 #[test]
 fn sigkill_at_random_points_then_resume_equals_an_uninterrupted_run() {
     let dir = temp_dir("kill");
-    let sections = [
-        "up-1", "up-2", "up-3", "up-4", "up-5", "up-6", "up-7", "up-8", "down-1", "down-2",
-        "down-3", "down-4",
-    ];
-    let pipeline = write_pipeline(
-        &dir,
-        &sections,
-        &["flat-out", "switching:700", "constant:0.3"],
-        &[1],
-        4,
-        "",
-    );
+    let sections: Vec<&str> = EIGHT
+        .iter()
+        .copied()
+        .chain(["down-1", "down-2", "down-3", "down-4"])
+        .collect();
+    let algos = ["flat-out", "switching:700", "constant:0.3"];
+    let pipeline = write_pipeline(&dir, &sections, &algos, &[1], 4, "");
     let reference = dir.join("reference");
-    run_into(&pipeline, &reference, "2");
+    run_pipeline_ok(&pipeline, &reference, &["--jobs", "2"]);
     let killed = dir.join("killed");
-    let args = [
-        "run",
-        pipeline.to_str().unwrap(),
-        "--results",
-        killed.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--quiet",
-    ];
     let mut completed_early = 0;
     for delay in delays_ms(0x5eed_cafe, 6, 400) {
         let mut child = ssa_drl()
-            .args(args)
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
+            .args(args("run", &pipeline, &killed, &["--jobs", "2", "--quiet"]))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
             .spawn()
             .unwrap();
         std::thread::sleep(Duration::from_millis(delay));
@@ -309,83 +238,37 @@ fn sigkill_at_random_points_then_resume_equals_an_uninterrupted_run() {
         }
         child.kill().ok(); // SIGKILL on Unix
         child.wait().unwrap();
-        // Whatever is on disk now opens fully: no truncated Parquet file.
-        if killed.exists() {
-            for rel in parquet_files(&killed) {
-                read_batches(&killed.join(rel));
-            }
-        }
+        assert_all_readable(&killed);
     }
     assert!(
         completed_early < 6,
         "no kill landed mid-run; the test proves nothing"
     );
-    let out = stdout(&run_ok(&args));
+    let out = run_pipeline_ok(&pipeline, &killed, &["--jobs", "2"]);
     assert!(out.contains("36 cells"), "{out}");
     assert_eq!(deterministic_rows(&killed), deterministic_rows(&reference));
-    let leftovers: Vec<String> = all_files(&killed)
+    let leftovers: Vec<_> = all_files(&killed)
         .into_iter()
-        .filter(|f| f.contains(".tmp-"))
+        .filter(|f| f.to_string_lossy().contains(".tmp-"))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
-    let lines = plan_lines(&pipeline, &killed, &[]);
-    assert!(
-        lines.iter().all(|l| l.starts_with("skip  done")),
-        "{lines:?}"
-    );
-}
-
-#[test]
-fn an_invalid_pipeline_fails_with_its_file_and_key_and_writes_nothing() {
-    let dir = temp_dir("invalid");
-    let pipeline = write_pipeline(&dir, &["up-1", "up-99"], &["flat-out"], &[1], 1, "");
-    let results = dir.join("r");
-    let out = ssa_drl()
-        .args([
-            "run",
-            pipeline.to_str().unwrap(),
-            "--results",
-            results.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("t.toml: grid.sections[1]: unknown section `up-99`"),
-        "{err}"
-    );
-    assert!(!results.exists());
+    assert_all_start_with(&plan_lines(&pipeline, &killed, &[]), "skip  done");
 }
 
 #[test]
 fn ctrl_c_stops_cleanly_and_the_next_run_finishes_the_rest() {
     let dir = temp_dir("sigint");
-    let sections = [
-        "up-1", "up-2", "up-3", "up-4", "up-5", "up-6", "up-7", "up-8",
-    ];
-    let pipeline = write_pipeline(
-        &dir,
-        &sections,
-        &["flat-out", "switching:700"],
-        &[1, 2],
-        4,
-        "",
-    );
+    let pipeline = write_pipeline(&dir, &EIGHT, &["flat-out", "switching:700"], &[1, 2], 4, "");
     let results = dir.join("r");
-    let args = [
-        "run",
-        pipeline.to_str().unwrap(),
-        "--results",
-        results.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--quiet",
-    ];
     let child = ssa_drl()
-        .args(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
+        .args(args(
+            "run",
+            &pipeline,
+            &results,
+            &["--jobs", "2", "--quiet"],
+        ))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(250));
@@ -405,12 +288,25 @@ fn ctrl_c_stops_cleanly_and_the_next_run_finishes_the_rest() {
         );
         assert!(summary.contains("interrupted"), "{summary}");
     }
-    for rel in parquet_files(&results) {
-        read_batches(&results.join(rel));
-    }
-    let rest = stdout(&run_ok(&args));
+    assert_all_readable(&results);
+    let rest = run_pipeline_ok(&pipeline, &results, &[]);
     assert!(rest.contains("32 cells"), "{rest}");
     let reference = dir.join("reference");
-    run_into(&pipeline, &reference, "1");
+    run_pipeline_ok(&pipeline, &reference, &["--jobs", "1"]);
     assert_eq!(deterministic_rows(&results), deterministic_rows(&reference));
+}
+
+#[test]
+fn an_invalid_pipeline_fails_with_its_file_and_key_and_writes_nothing() {
+    let dir = temp_dir("invalid");
+    let pipeline = write_pipeline(&dir, &["up-1", "up-99"], &["flat-out"], &[1], 1, "");
+    let results = dir.join("r");
+    let out = run_pipeline(&pipeline, &results, &[]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("t.toml: grid.sections[1]: unknown section `up-99`"),
+        "{err}"
+    );
+    assert!(!results.exists());
 }

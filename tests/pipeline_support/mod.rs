@@ -69,25 +69,17 @@ pub fn write_pipeline(
 
 /// Every visible `*.parquet` under `dir`, relative paths sorted.
 pub fn parquet_files(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).unwrap().flatten() {
-            let path = entry.path();
-            let name = entry.file_name().to_string_lossy().into_owned();
-            if path.is_dir() {
-                stack.push(path);
-            } else if name.ends_with(".parquet") && !name.starts_with('.') {
-                out.push(path.strip_prefix(dir).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
+    all_files(dir)
+        .into_iter()
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            name.ends_with(".parquet") && !name.starts_with('.')
+        })
+        .collect()
 }
 
-/// Every file name under `dir` (relative), for leftovers checks.
-pub fn all_files(dir: &Path) -> Vec<String> {
+/// Every file under `dir`, relative paths sorted.
+pub fn all_files(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -96,7 +88,7 @@ pub fn all_files(dir: &Path) -> Vec<String> {
             if path.is_dir() {
                 stack.push(path);
             } else {
-                out.push(path.strip_prefix(dir).unwrap().display().to_string());
+                out.push(path.strip_prefix(dir).unwrap().to_path_buf());
             }
         }
     }
@@ -153,6 +145,55 @@ pub fn deterministic_rows(dir: &Path) -> BTreeMap<PathBuf, Vec<RecordBatch>> {
             (rel, batches)
         })
         .collect()
+}
+
+/// `COMMAND PIPELINE --results RESULTS EXTRA...`
+pub fn args<'a>(
+    command: &'a str,
+    pipeline: &'a Path,
+    results: &'a Path,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut v = vec![
+        command,
+        pipeline.to_str().unwrap(),
+        "--results",
+        results.to_str().unwrap(),
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+/// `ssa-drl run PIPELINE --results RESULTS --quiet EXTRA...`, whatever its exit status.
+pub fn run_pipeline(pipeline: &Path, results: &Path, extra: &[&str]) -> Output {
+    let mut a = args("run", pipeline, results, &["--quiet"]);
+    a.extend_from_slice(extra);
+    ssa_drl().args(a).output().expect("the binary runs")
+}
+
+/// As [`run_pipeline`], asserting success; its stdout.
+pub fn run_pipeline_ok(pipeline: &Path, results: &Path, extra: &[&str]) -> String {
+    let mut a = args("run", pipeline, results, &["--quiet"]);
+    a.extend_from_slice(extra);
+    stdout(&run_ok(&a))
+}
+
+/// The cell lines of `ssa-drl plan`.
+pub fn plan_lines(pipeline: &Path, results: &Path, extra: &[&str]) -> Vec<String> {
+    stdout(&run_ok(&args("plan", pipeline, results, extra)))
+        .lines()
+        .filter(|l| l.starts_with("run ") || l.starts_with("skip "))
+        .map(String::from)
+        .collect()
+}
+
+#[track_caller]
+pub fn assert_all_start_with(lines: &[String], prefix: &str) {
+    assert!(!lines.is_empty());
+    assert!(
+        lines.iter().all(|l| l.starts_with(prefix)),
+        "not all `{prefix}`: {lines:#?}"
+    );
 }
 
 pub fn stdout(out: &Output) -> String {
