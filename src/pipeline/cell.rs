@@ -255,6 +255,20 @@ mod tests {
     }
 
     #[test]
+    fn every_env_setting_survives_the_canonical_toml() {
+        let mut c = config();
+        c.env.dx_m = Some(20.0);
+        c.env.max_steps = Some(50);
+        c.env.schedule = crate::env::ScheduleChoice::Fixed(120.5);
+        #[derive(Deserialize)]
+        struct Back {
+            env: EnvConfig,
+        }
+        let back: Back = toml::from_str(&c.canonical_toml()).unwrap();
+        assert_eq!(back.env, c.env);
+    }
+
+    #[test]
     fn the_key_moves_with_config_and_version_only() {
         let a = Cell::new(config());
         assert_eq!(a.key, Cell::new(config()).key);
