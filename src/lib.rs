@@ -15,6 +15,7 @@ pub mod episode;
 pub mod imitation;
 pub mod line;
 pub mod optimal;
+pub mod pipeline;
 pub mod policy;
 pub mod reference;
 pub mod results;

@@ -3,6 +3,8 @@
 
 mod line;
 mod optimal;
+mod plan;
+mod run;
 mod simulate;
 
 use std::path::PathBuf;
@@ -32,6 +34,10 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Minimum-energy speed profiles by dynamic programming (the optimal-control baseline).
     Optimal(optimal::OptimalArgs),
+    /// Run a pipeline's cells (resuming an earlier run) and write their Parquet tables.
+    Run(run::RunArgs),
+    /// Dry run: each cell of a pipeline with whether and why it would run.
+    Plan(plan::PlanArgs),
     /// Micro-benchmarks: median and p99 per measurement (topics: env, optimal).
     Bench {
         /// What to measure.
@@ -72,6 +78,8 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Line { command } => line::run(command),
         Command::Simulate(args) => simulate::run(args),
         Command::Optimal(args) => optimal::run(args),
+        Command::Run(args) => run::run(args),
+        Command::Plan(args) => plan::run(args),
         Command::Bench { topic } => bench(&topic),
     }
 }

@@ -1,0 +1,312 @@
+//! Running pipelines end to end through the binary: determinism across worker counts, resume
+//! after SIGKILL at random points and after Ctrl-C, skipping done cells, the plan's reasons,
+//! shards, provenance metadata.
+
+mod pipeline_support;
+
+use std::path::Path;
+use std::process::Stdio;
+use std::time::Duration;
+
+use pipeline_support::*;
+use ssa_drl::pipeline::cell::{cell_key, CellState, Status};
+
+const SECTIONS: [&str; 3] = ["up-1", "up-3", "down-2"];
+const ALGOS: [&str; 2] = ["flat-out", "switching:600"];
+const EIGHT: [&str; 8] = [
+    "up-1", "up-2", "up-3", "up-4", "up-5", "up-6", "up-7", "up-8",
+];
+
+fn flat_out_cell(results: &Path, section: &str, seed: u64) -> std::path::PathBuf {
+    results.join(format!(
+        "experiment=basic/algo=flat-out/variant=none/section={section}/seed={seed}"
+    ))
+}
+
+#[test]
+fn jobs_1_and_jobs_2_write_identical_rows() {
+    let dir = temp_dir("determinism");
+    let pipeline = write_pipeline(&dir, &SECTIONS, &ALGOS, &[1, 2], 3, "");
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let summary = run_pipeline_ok(&pipeline, &a, &["--jobs", "1"]);
+    assert!(
+        summary.contains("12 cells (shard 0/1): 12 ran"),
+        "{summary}"
+    );
+    run_pipeline_ok(&pipeline, &b, &["--jobs", "2"]);
+    let (rows_a, rows_b) = (deterministic_rows(&a), deterministic_rows(&b));
+    assert_eq!(rows_a.len(), 12 * 4, "four tables per cell");
+    assert_eq!(rows_a, rows_b);
+    // Row counts follow the budgets: 3 execution episodes per cell, every step recorded.
+    let cell = flat_out_cell(Path::new(""), "up-3", 1);
+    let rows =
+        |table: &str| -> usize { rows_a[&cell.join(table)].iter().map(|b| b.num_rows()).sum() };
+    assert_eq!(rows("episodes.parquet"), 3);
+    assert_eq!(
+        rows("steps.parquet"),
+        3 * 165,
+        "up-3 has the paper's 165 steps"
+    );
+    let key =
+        |root: &Path| metadata(&root.join(&cell).join("steps.parquet"))["ssa_drl.cell_key"].clone();
+    assert_eq!(key(&a), key(&b));
+}
+
+#[test]
+fn every_file_carries_provenance() {
+    let dir = temp_dir("provenance");
+    let pipeline = write_pipeline(&dir, &["up-1"], &["flat-out"], &[7], 2, "");
+    let results = dir.join("r");
+    run_pipeline_ok(&pipeline, &results, &[]);
+    let cell = flat_out_cell(&results, "up-1", 7);
+    let state = std::fs::read_to_string(cell.join("_cell.toml")).unwrap();
+    let success = std::fs::read_to_string(cell.join("_SUCCESS")).unwrap();
+    for table in ["episodes", "steps", "interventions", "timings"] {
+        let meta = metadata(&cell.join(format!("{table}.parquet")));
+        assert_eq!(meta["ssa_drl.table"], table);
+        assert_eq!(meta["ssa_drl.schema_version"], "1");
+        assert_eq!(meta["ssa_drl.version"], env!("CARGO_PKG_VERSION"));
+        assert_eq!(meta["ssa_drl.seed"], "7");
+        assert_eq!(meta["ssa_drl.pipeline"], "t");
+        assert_eq!(meta["ssa_drl.cell_key"], success.trim());
+        assert!(state.contains(&meta["ssa_drl.cell_key"]));
+        assert!(meta["ssa_drl.cell_config"].contains("section = \"up-1\""));
+        let commit = &meta["ssa_drl.git_commit"];
+        assert!(commit.len() == 40 || commit == "unknown", "{commit}");
+        assert!(["true", "false", "unknown"].contains(&meta["ssa_drl.git_dirty"].as_str()));
+        assert!(meta["ssa_drl.started_at"].ends_with('Z'));
+        assert!(meta["ssa_drl.finished_at"] >= meta["ssa_drl.started_at"]);
+        assert!(!meta["ssa_drl.host"].is_empty());
+    }
+    // Fixed policies are never overridden: an empty interventions table with its schema.
+    let interventions = read_batches(&cell.join("interventions.parquet"));
+    assert_eq!(interventions.iter().map(|b| b.num_rows()).sum::<usize>(), 0);
+}
+
+#[test]
+fn a_second_run_skips_done_cells_and_plan_says_why() {
+    let dir = temp_dir("resume");
+    let pipeline = write_pipeline(&dir, &SECTIONS, &ALGOS, &[1], 2, "");
+    let results = dir.join("r");
+    let lines = plan_lines(&pipeline, &results, &[]);
+    assert_eq!(lines.len(), 6);
+    assert_all_start_with(&lines, "run   new");
+    run_pipeline_ok(&pipeline, &results, &[]);
+    let file = flat_out_cell(&results, "up-1", 1).join("episodes.parquet");
+    let before = std::fs::metadata(&file).unwrap().modified().unwrap();
+    let again = run_pipeline_ok(&pipeline, &results, &[]);
+    assert!(again.contains("0 ran, 6 already done"), "{again}");
+    assert_eq!(
+        std::fs::metadata(&file).unwrap().modified().unwrap(),
+        before
+    );
+    assert_all_start_with(&plan_lines(&pipeline, &results, &[]), "skip  done");
+    assert_all_start_with(
+        &plan_lines(&pipeline, &results, &["--force"]),
+        "run   forced",
+    );
+
+    // Doctor the state files into each situation plan must recognise.
+    let rewrite = |s: &str, f: &dyn Fn(&mut CellState)| {
+        let cell = flat_out_cell(&results, s, 1);
+        let mut state = CellState::read(&cell).unwrap().unwrap();
+        f(&mut state);
+        state.write(&cell).unwrap();
+    };
+    rewrite("up-1", &|st| {
+        st.version = "0.0.0".into();
+        st.key = cell_key(&st.config, "0.0.0");
+    });
+    rewrite("up-3", &|st| st.status = Status::Failed);
+    rewrite("down-2", &|st| st.status = Status::Running);
+    let shown = |lines: &[String], s: &str| {
+        lines
+            .iter()
+            .find(|l| l.contains("algo=flat-out") && l.contains(&format!("section={s}/")))
+            .unwrap()
+            .clone()
+    };
+    let lines = plan_lines(&pipeline, &results, &[]);
+    assert!(
+        shown(&lines, "up-1").starts_with("run   code changed"),
+        "{lines:?}"
+    );
+    assert!(
+        shown(&lines, "up-3").starts_with("skip  failed before"),
+        "{lines:?}"
+    );
+    assert!(
+        shown(&lines, "down-2").starts_with("run   interrupted before"),
+        "{lines:?}"
+    );
+    let lines = plan_lines(&pipeline, &results, &["--rerun-failed"]);
+    assert!(
+        shown(&lines, "up-3").starts_with("run   failed before"),
+        "{lines:?}"
+    );
+    // A failed cell makes the run fail until it is retried.
+    let out = run_pipeline(&pipeline, &results, &[]);
+    assert!(!out.status.success());
+    let summary = stdout(&out);
+    assert!(
+        summary.contains("2 ran, 3 already done, 0 failed, 1 failed before"),
+        "{summary}"
+    );
+    run_pipeline_ok(&pipeline, &results, &["--rerun-failed"]);
+
+    // A changed setting reruns every cell, with its reason.
+    let changed = write_pipeline(
+        &dir,
+        &SECTIONS,
+        &ALGOS,
+        &[1],
+        2,
+        "[env]\ncoast_band = 0.01\n",
+    );
+    assert_all_start_with(&plan_lines(&changed, &results, &[]), "run   config changed");
+}
+
+#[test]
+fn shards_split_the_cells_and_together_cover_them() {
+    let dir = temp_dir("shards");
+    let pipeline = write_pipeline(&dir, &SECTIONS, &ALGOS, &[1], 1, "");
+    let results = dir.join("r");
+    for shard in ["0/2", "1/2"] {
+        let out = run_pipeline_ok(&pipeline, &results, &["--shard", shard]);
+        assert!(
+            out.contains(&format!("3 cells (shard {shard}): 3 ran")),
+            "{out}"
+        );
+    }
+    assert_all_start_with(&plan_lines(&pipeline, &results, &[]), "skip  done");
+    // The environment of a Slurm array task selects the shard the same way.
+    let out = ssa_drl()
+        .args(args("plan", &pipeline, &results, &[]))
+        .env("SLURM_ARRAY_TASK_ID", "1")
+        .env("SLURM_ARRAY_TASK_COUNT", "2")
+        .output()
+        .unwrap();
+    assert!(stdout(&out).contains("(shard 1/2)"), "{}", stdout(&out));
+}
+
+/// A small deterministic generator for the kill delays (the test's own, seeded).
+fn delays_ms(seed: u64, n: usize, max_ms: u64) -> Vec<u64> {
+    let mut x = seed;
+    (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            20 + x % max_ms
+        })
+        .collect()
+}
+
+/// Every Parquet file under `dir` opens fully: nothing truncated.
+fn assert_all_readable(dir: &Path) {
+    if dir.exists() {
+        for rel in parquet_files(dir) {
+            read_batches(&dir.join(rel));
+        }
+    }
+}
+
+#[test]
+fn sigkill_at_random_points_then_resume_equals_an_uninterrupted_run() {
+    let dir = temp_dir("kill");
+    let sections: Vec<&str> = EIGHT
+        .iter()
+        .copied()
+        .chain(["down-1", "down-2", "down-3", "down-4"])
+        .collect();
+    let algos = ["flat-out", "switching:700", "constant:0.3"];
+    let pipeline = write_pipeline(&dir, &sections, &algos, &[1], 4, "");
+    let reference = dir.join("reference");
+    run_pipeline_ok(&pipeline, &reference, &["--jobs", "2"]);
+    let killed = dir.join("killed");
+    let mut completed_early = 0;
+    for delay in delays_ms(0x5eed_cafe, 6, 400) {
+        let mut child = ssa_drl()
+            .args(args("run", &pipeline, &killed, &["--jobs", "2", "--quiet"]))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay));
+        if child.try_wait().unwrap().is_some() {
+            completed_early += 1;
+        }
+        child.kill().ok(); // SIGKILL on Unix
+        child.wait().unwrap();
+        assert_all_readable(&killed);
+    }
+    assert!(
+        completed_early < 6,
+        "no kill landed mid-run; the test proves nothing"
+    );
+    let out = run_pipeline_ok(&pipeline, &killed, &["--jobs", "2"]);
+    assert!(out.contains("36 cells"), "{out}");
+    assert_eq!(deterministic_rows(&killed), deterministic_rows(&reference));
+    let leftovers: Vec<_> = all_files(&killed)
+        .into_iter()
+        .filter(|f| f.to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    assert_all_start_with(&plan_lines(&pipeline, &killed, &[]), "skip  done");
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_and_the_next_run_finishes_the_rest() {
+    let dir = temp_dir("sigint");
+    let pipeline = write_pipeline(&dir, &EIGHT, &["flat-out", "switching:700"], &[1, 2], 4, "");
+    let results = dir.join("r");
+    let child = ssa_drl()
+        .args(args(
+            "run",
+            &pipeline,
+            &results,
+            &["--jobs", "2", "--quiet"],
+        ))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(250));
+    let sent = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let out = child.wait_with_output().unwrap();
+    let summary = stdout(&out);
+    if summary.contains("32 ran") {
+        eprintln!("note: the run finished before Ctrl-C arrived");
+    } else {
+        assert!(
+            !out.status.success(),
+            "an interrupted run must not report success"
+        );
+        assert!(summary.contains("interrupted"), "{summary}");
+    }
+    assert_all_readable(&results);
+    let rest = run_pipeline_ok(&pipeline, &results, &[]);
+    assert!(rest.contains("32 cells"), "{rest}");
+    let reference = dir.join("reference");
+    run_pipeline_ok(&pipeline, &reference, &["--jobs", "1"]);
+    assert_eq!(deterministic_rows(&results), deterministic_rows(&reference));
+}
+
+#[test]
+fn an_invalid_pipeline_fails_with_its_file_and_key_and_writes_nothing() {
+    let dir = temp_dir("invalid");
+    let pipeline = write_pipeline(&dir, &["up-1", "up-99"], &["flat-out"], &[1], 1, "");
+    let results = dir.join("r");
+    let out = run_pipeline(&pipeline, &results, &[]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("t.toml: grid.sections[1]: unknown section `up-99`"),
+        "{err}"
+    );
+    assert!(!results.exists());
+}
