@@ -5,8 +5,10 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use crate::agents::{Agent, Ddpg, DdpgConfig, Experience, Sac, SacConfig};
 use crate::env::{EnvConfig, TrainEnv};
 use crate::line::Line;
+use crate::nn::MlpSpec;
 
 /// A timing distribution of one operation.
 #[derive(Debug, Clone, PartialEq)]
@@ -74,12 +76,13 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// The benchmark topics.
-pub const TOPICS: &[&str] = &["env"];
+pub const TOPICS: &[&str] = &["env", "nn"];
 
 /// Runs one topic and returns its measurements, or `None` for an unknown topic.
 pub fn run_topic(topic: &str) -> Option<Vec<Measurement>> {
     match topic {
         "env" => Some(env_topic()),
+        "nn" => Some(nn_topic()),
         _ => None,
     }
 }
@@ -132,6 +135,143 @@ fn env_topic() -> Vec<Measurement> {
         .collect()
 }
 
+/// Observation width of the train agents (loc, vel, time).
+const OBS_DIM: usize = 3;
+
+/// A DDPG or SAC agent with the paper's networks and a replay buffer of `n` deterministic random
+/// transitions, ready to be timed.
+pub fn filled_agent(algorithm: &str, n: usize) -> Box<dyn Agent> {
+    let mut agent: Box<dyn Agent> = match algorithm {
+        "ddpg" => Box::new(Ddpg::new(DdpgConfig::default(), OBS_DIM, 1).expect("paper defaults")),
+        _ => Box::new(Sac::new(SacConfig::default(), OBS_DIM, 1).expect("paper defaults")),
+    };
+    let xs = action_stream(11, n * 8);
+    for c in xs.chunks_exact(8) {
+        let f = |x: f64| x as f32;
+        agent.remember(&Experience {
+            obs: vec![f(c[0]).abs(), f(c[1]).abs(), f(c[2]).abs()],
+            action: f(c[3]),
+            reward: f(c[4]) - 1.0,
+            next_obs: vec![f(c[5]).abs(), f(c[6]).abs(), f(c[7]).abs()],
+            done: c[7] > 0.95,
+        });
+    }
+    agent
+}
+
+/// Matrix-multiply FLOPs (2 per multiply-add) of one DDPG update, the paper's networks:
+/// target actor and critic forward (eq. 10); critic forward, weight gradients and input gradients
+/// below the first layer (eq. 9); actor forward, critic forward and input gradients at mu(s),
+/// actor weight gradients and input gradients below its first layer. Element-wise work (bias,
+/// activations, Adam, soft updates) is not counted.
+pub fn ddpg_update_flops(obs_dim: usize, hidden: &[usize], batch: usize) -> f64 {
+    let actor = spec_macs(obs_dim, hidden, 1);
+    let critic = spec_macs(obs_dim + 1, hidden, 1);
+    let (a_first, c_first) = (first_macs(obs_dim, hidden, 1), first_macs(obs_dim + 1, hidden, 1));
+    let macs = actor + critic // targets
+        + critic + critic + (critic - c_first) // critic fwd, dW, dX
+        + actor + critic + critic // mu(s), Q(s, mu), dQ/dX all layers
+        + actor + (actor - a_first); // actor dW, dX
+    2.0 * (macs * batch) as f64
+}
+
+/// Matrix-multiply FLOPs of one SAC update: policy forward, both Q forward at a~pi, V forward and
+/// backward, V' forward, both Q forward and backward on the buffer actions, both Q input
+/// gradients at a~pi, policy backward (same counting as [`ddpg_update_flops`]).
+pub fn sac_update_flops(obs_dim: usize, hidden: &[usize], batch: usize) -> f64 {
+    let policy = spec_macs(obs_dim, hidden, 2);
+    let q = spec_macs(obs_dim + 1, hidden, 1);
+    let v = spec_macs(obs_dim, hidden, 1);
+    let (p_first, q_first, v_first) = (
+        first_macs(obs_dim, hidden, 2),
+        first_macs(obs_dim + 1, hidden, 1),
+        first_macs(obs_dim, hidden, 1),
+    );
+    let macs = policy + 2 * q // a~pi, Q_k(s, a_pi)
+        + v + v + (v - v_first) // V fwd, dW, dX
+        + v // V'(s')
+        + 2 * (q + q + (q - q_first)) // Q_k on buffer actions
+        + 2 * q // dQ_k/da at a_pi
+        + policy + (policy - p_first); // policy dW, dX
+    2.0 * (macs * batch) as f64
+}
+
+fn spec_macs(input: usize, hidden: &[usize], output: usize) -> usize {
+    MlpSpec {
+        input,
+        hidden: hidden.to_vec(),
+        output,
+        output_activation: crate::nn::Activation::Identity,
+    }
+    .macs_per_sample()
+}
+
+fn first_macs(input: usize, hidden: &[usize], output: usize) -> usize {
+    input * hidden.first().copied().unwrap_or(output)
+}
+
+/// Times one update (`batches` single updates) and reports ms and GFLOP/s lines.
+fn update_measurements(name: &str, agent: &mut dyn Agent, flops: f64) -> Vec<Measurement> {
+    for _ in 0..10 {
+        agent.update(); // warm caches, allocations and Adam's moments
+    }
+    let t = measure_ns(name, 200, 1, || {
+        black_box(agent.update());
+    });
+    let ms = Measurement {
+        name: format!("{name} ({:.2} GFLOP)", flops / 1e9),
+        unit: "ms",
+        median: t.median / 1e6,
+        p99: t.p99 / 1e6,
+        ..t.clone()
+    };
+    let rate = Measurement {
+        name: format!("{name} throughput"),
+        unit: "GFLOP/s",
+        median: flops / t.median,
+        p99: flops / t.p99,
+        ..t
+    };
+    vec![ms, rate]
+}
+
+/// Topic `nn`: one DDPG and one SAC update (batch 256, the paper's 4x256 networks, one thread)
+/// and the actor's forward pass for one observation and for a batch.
+fn nn_topic() -> Vec<Measurement> {
+    let hidden = crate::agents::PAPER_HIDDEN;
+    let mut out = Vec::new();
+    let mut ddpg = filled_agent("ddpg", 10_000);
+    out.extend(update_measurements(
+        "ddpg update (batch 256, 4x256)",
+        ddpg.as_mut(),
+        ddpg_update_flops(OBS_DIM, &hidden, 256),
+    ));
+    let mut sac = filled_agent("sac", 10_000);
+    out.extend(update_measurements(
+        "sac update (batch 256, 4x256)",
+        sac.as_mut(),
+        sac_update_flops(OBS_DIM, &hidden, 256),
+    ));
+    let obs = [0.3_f32, 0.5, 0.2];
+    let mut one = measure_ns("ddpg actor forward (batch 1, 4x256)", 2000, 20, || {
+        black_box(ddpg.greedy(black_box(&obs)));
+    });
+    one.unit = "us";
+    one.median /= 1e3;
+    one.p99 /= 1e3;
+    out.push(one);
+    let rows = ndarray::Array2::from_shape_fn((256, OBS_DIM), |(r, c)| ((r * 7 + c) % 13) as f32 / 13.0);
+    let mut cache = crate::nn::MlpCache::new();
+    let mut level = measure_ns("ddpg actor forward (batch 256, 4x256)", 300, 5, || {
+        black_box(ddpg.greedy_batch(rows.view(), &mut cache));
+    });
+    level.unit = "us";
+    level.median /= 1e3;
+    level.p99 /= 1e3;
+    out.push(level);
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,6 +282,15 @@ mod tests {
         assert_eq!(quantile(&v, 0.5), 50.0);
         assert_eq!(quantile(&v, 0.99), 99.0);
         assert_eq!(quantile(&[3.0], 0.99), 3.0);
+    }
+
+    #[test]
+    fn ddpg_update_is_about_one_gigaflop() {
+        // The estimate: ~1.0 GFLOP for DDPG, ~1.6 for a twin-Q SAC (ours adds V and V').
+        let d = ddpg_update_flops(3, &[256; 4], 256);
+        assert!((0.95e9..1.1e9).contains(&d), "{d}");
+        let s = sac_update_flops(3, &[256; 4], 256);
+        assert!((1.5e9..2.0e9).contains(&s), "{s}");
     }
 
     #[test]

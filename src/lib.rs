@@ -9,14 +9,17 @@
 //! schedule feasibility), [`policy`] fixed driving policies, [`results`] and [`trajectory`] the
 //! Parquet outputs, [`bench`] the user-facing benchmarks. See ARCHITECTURE.md for the map.
 
+pub mod agents;
 pub mod bench;
 pub mod env;
 pub mod episode;
 pub mod line;
+pub mod nn;
 pub mod policy;
 pub mod reference;
 pub mod results;
 pub mod reward;
+pub mod training;
 pub mod trajectory;
 pub mod units;
 pub mod vehicle;

@@ -1,0 +1,434 @@
+//! DDPG (Lillicrap et al. 2016) as section III.C uses it: a deterministic actor `mu(s)` (tanh
+//! output), a critic `Q(s, a)`, target copies of both with soft updates, exploration noise
+//! (eqs. 7-8), hyperparameters of `table2`. The update is [`Ddpg::gradients`] (eqs. 9-10 and the
+//! deterministic policy gradient) followed by the Adam steps and soft updates in
+//! [`Agent::update`].
+
+use ndarray::{Array1, Array2, ArrayView2, Axis};
+use rand_chacha::ChaCha8Rng;
+use rand_core::SeedableRng;
+
+use super::noise::{Noise, NoiseConfig};
+use super::replay::{Experience, Minibatch, ReplayBuffer};
+use super::{check_common, critic_input, spec, Agent, UpdateStats, PAPER_HIDDEN};
+use crate::nn::checkpoint::TensorStore;
+use crate::nn::loss::mse;
+use crate::nn::{soft_update, Activation, Adam, AdamConfig, FlushToZero, Mlp, MlpCache, MlpGrads};
+
+/// DDPG hyperparameters; `Default` is the paper's (`table1`, `table2`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DdpgConfig {
+    /// Hidden layer widths of actor and critic.
+    pub hidden: Vec<usize>,
+    pub actor_lr: f32,
+    pub critic_lr: f32,
+    /// Discount factor gamma.
+    pub gamma: f32,
+    /// Soft update factor tau.
+    pub tau: f32,
+    /// Minibatch |B|.
+    pub batch_size: usize,
+    /// FIFO replay capacity (transitions); the paper gives none, 100 000 holds 500 episodes of
+    /// the longest section.
+    pub replay_capacity: usize,
+    pub noise: NoiseConfig,
+}
+
+impl Default for DdpgConfig {
+    fn default() -> Self {
+        DdpgConfig {
+            hidden: PAPER_HIDDEN.to_vec(),
+            actor_lr: 1e-5,
+            critic_lr: 1e-3,
+            gamma: 0.99,
+            tau: 1e-2,
+            batch_size: 256,
+            replay_capacity: 100_000,
+            noise: NoiseConfig::default(),
+        }
+    }
+}
+
+impl DdpgConfig {
+    pub fn check(&self) -> Result<(), String> {
+        check_common(
+            &self.hidden,
+            self.gamma,
+            self.tau,
+            self.batch_size,
+            self.replay_capacity,
+            &[("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)],
+        )?;
+        self.noise.check().map_err(|e| format!("noise: {e}"))
+    }
+}
+
+/// The four networks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DdpgNets {
+    pub actor: Mlp,
+    pub actor_target: Mlp,
+    pub critic: Mlp,
+    pub critic_target: Mlp,
+}
+
+/// Buffers reused by every update (no allocation once warm).
+#[derive(Debug, Clone)]
+struct Work {
+    batch: Minibatch,
+    actor: MlpCache,
+    actor_target: MlpCache,
+    critic: MlpCache,
+    critic_target: MlpCache,
+    critic_at_mu: MlpCache,
+    actor_grads: MlpGrads,
+    critic_grads: MlpGrads,
+}
+
+/// A DDPG agent.
+#[derive(Debug, Clone)]
+pub struct Ddpg {
+    config: DdpgConfig,
+    obs_dim: usize,
+    pub nets: DdpgNets,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    replay: ReplayBuffer,
+    noise: Noise,
+    rng: ChaCha8Rng,
+    work: Work,
+}
+
+impl Ddpg {
+    /// A fresh agent; all initial weights and every later random draw come from `seed`.
+    pub fn new(config: DdpgConfig, obs_dim: usize, seed: u64) -> Result<Ddpg, String> {
+        config.check()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let actor = Mlp::new(spec(obs_dim, &config.hidden, 1, Activation::Tanh), &mut rng);
+        let critic = Mlp::new(
+            spec(obs_dim + 1, &config.hidden, 1, Activation::Identity),
+            &mut rng,
+        );
+        let work = Work {
+            batch: Minibatch::zeros(config.batch_size, obs_dim),
+            actor: MlpCache::new(),
+            actor_target: MlpCache::new(),
+            critic: MlpCache::new(),
+            critic_target: MlpCache::new(),
+            critic_at_mu: MlpCache::new(),
+            actor_grads: actor.zero_grads(),
+            critic_grads: critic.zero_grads(),
+        };
+        Ok(Ddpg {
+            actor_opt: Adam::for_mlp(AdamConfig::with_lr(config.actor_lr), &actor),
+            critic_opt: Adam::for_mlp(AdamConfig::with_lr(config.critic_lr), &critic),
+            replay: ReplayBuffer::new(obs_dim, config.replay_capacity),
+            noise: Noise::new(config.noise),
+            nets: DdpgNets {
+                actor_target: actor.clone(),
+                critic_target: critic.clone(),
+                actor,
+                critic,
+            },
+            obs_dim,
+            config,
+            rng,
+            work,
+        })
+    }
+
+    pub fn config(&self) -> &DdpgConfig {
+        &self.config
+    }
+
+    /// Gradients of both losses on `self.work.batch`, all from the current weights:
+    /// the critic's into `work.critic_grads`, the actor's into `work.actor_grads`.
+    /// Returns (critic loss, actor loss).
+    fn gradients(&mut self) -> (f32, f32) {
+        let (nets, w, gamma) = (&self.nets, &mut self.work, self.config.gamma);
+        let b = &w.batch;
+        let n = b.len();
+
+        // Eq. (10): y = r + gamma (1 - d) Q'(s', mu'(s')), from the target networks.
+        let a_next = nets.actor_target.forward(b.next_obs.view(), &mut w.actor_target);
+        let a_next = a_next.column(0).to_owned();
+        let input = w.critic_target.input_mut(nets.critic_target.spec(), n);
+        critic_input(input, b.next_obs.view(), a_next.view());
+        nets.critic_target.forward_prepared(&mut w.critic_target);
+        let q_next = w.critic_target.output().column(0).to_owned();
+        let y = &b.reward + &((1.0 - &b.done) * &q_next * gamma);
+
+        // Eq. (9): critic loss mean (Q(s, a) - y)^2 over the minibatch.
+        let input = w.critic.input_mut(nets.critic.spec(), n);
+        critic_input(input, b.obs.view(), b.action.view());
+        nets.critic.forward_prepared(&mut w.critic);
+        let (critic_loss, d_q) = mse(w.critic.output(), y.insert_axis(Axis(1)).view());
+        nets.critic
+            .backward(&mut w.critic, d_q.view(), Some(&mut w.critic_grads), false);
+
+        // Deterministic policy gradient: minimise -mean Q(s, mu(s)); dQ/da from the critic's
+        // input gradient, then back through the actor.
+        let mu = nets.actor.forward(b.obs.view(), &mut w.actor).column(0).to_owned();
+        let input = w.critic_at_mu.input_mut(nets.critic.spec(), n);
+        critic_input(input, b.obs.view(), mu.view());
+        nets.critic.forward_prepared(&mut w.critic_at_mu);
+        let actor_loss = -w.critic_at_mu.output().mean().unwrap_or(0.0);
+        let d_out = Array2::from_elem((n, 1), -1.0 / n as f32);
+        nets.critic.backward(&mut w.critic_at_mu, d_out.view(), None, true);
+        let d_mu = w.critic_at_mu.input_grad().slice(ndarray::s![.., self.obs_dim..]).to_owned();
+        nets.actor
+            .backward(&mut w.actor, d_mu.view(), Some(&mut w.actor_grads), false);
+        (critic_loss, actor_loss)
+    }
+
+    /// Both losses on a batch from the current weights (forward only; tests and diagnostics).
+    pub fn losses(&self, b: &Minibatch) -> (f32, f32) {
+        let n = b.len();
+        let (mut ca, mut cb) = (MlpCache::new(), MlpCache::new());
+        let a_next = self.nets.actor_target.forward(b.next_obs.view(), &mut ca).column(0).to_owned();
+        let q_next = critic_forward(&self.nets.critic_target, b.next_obs.view(), &a_next, &mut cb);
+        let y = &b.reward + &((1.0 - &b.done) * &q_next * self.config.gamma);
+        let q = critic_forward(&self.nets.critic, b.obs.view(), &b.action, &mut cb);
+        let critic_loss = (&q - &y).mapv(|d| d * d).sum() / n as f32;
+        let mu = self.nets.actor.forward(b.obs.view(), &mut ca).column(0).to_owned();
+        let q_mu = critic_forward(&self.nets.critic, b.obs.view(), &mu, &mut cb);
+        (critic_loss, -q_mu.mean().unwrap_or(0.0))
+    }
+}
+
+fn critic_forward(
+    critic: &Mlp,
+    obs: ArrayView2<f32>,
+    action: &Array1<f32>,
+    cache: &mut MlpCache,
+) -> Array1<f32> {
+    critic_input(cache.input_mut(critic.spec(), obs.nrows()), obs, action.view());
+    critic.forward_prepared(cache);
+    cache.output().column(0).to_owned()
+}
+
+impl Agent for Ddpg {
+    fn algorithm(&self) -> &'static str {
+        "ddpg"
+    }
+
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    fn reset_episode(&mut self) {
+        self.noise.reset();
+    }
+
+    fn explore(&mut self, obs: &[f32]) -> f32 {
+        // Eqs. (7)-(8): mu(s) plus noise, clipped to the action set.
+        let mu = self.greedy(obs);
+        (mu + self.noise.sample(&mut self.rng)).clamp(-1.0, 1.0)
+    }
+
+    fn greedy(&self, obs: &[f32]) -> f32 {
+        self.nets.actor.forward_one(obs, &mut Vec::new())[0]
+    }
+
+    fn greedy_batch(&self, obs: ArrayView2<f32>, cache: &mut MlpCache) -> Array1<f32> {
+        self.nets.actor.forward(obs, cache).column(0).to_owned()
+    }
+
+    fn sample_actions(&mut self, obs: &[f32], w: usize) -> Vec<f32> {
+        let mu = self.greedy(obs);
+        (0..w)
+            .map(|_| (mu + self.noise.peek(&mut self.rng)).clamp(-1.0, 1.0))
+            .collect()
+    }
+
+    fn remember(&mut self, e: &Experience) {
+        self.replay.push(e);
+    }
+
+    fn replay_len(&self) -> usize {
+        self.replay.len()
+    }
+
+    fn update(&mut self) -> UpdateStats {
+        let _ftz = FlushToZero::new();
+        self.replay.sample_into(&mut self.rng, &mut self.work.batch);
+        let (critic_loss, actor_loss) = self.gradients();
+        self.critic_opt
+            .step_mlp(&mut self.nets.critic, &self.work.critic_grads);
+        self.actor_opt
+            .step_mlp(&mut self.nets.actor, &self.work.actor_grads);
+        // theta' <- tau theta + (1 - tau) theta' for both targets.
+        soft_update(&mut self.nets.critic_target, &self.nets.critic, self.config.tau);
+        soft_update(&mut self.nets.actor_target, &self.nets.actor, self.config.tau);
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            ..UpdateStats::default()
+        }
+    }
+
+    fn checkpoint(&self) -> TensorStore {
+        let mut s = TensorStore::new();
+        s.put_mlp("actor", &self.nets.actor);
+        s.put_mlp("actor_target", &self.nets.actor_target);
+        s.put_mlp("critic", &self.nets.critic);
+        s.put_mlp("critic_target", &self.nets.critic_target);
+        s.put_adam("actor", &self.actor_opt);
+        s.put_adam("critic", &self.critic_opt);
+        let c = &self.config;
+        for (k, v) in [
+            ("format", "ssa-drl-agent-1".to_string()),
+            ("algorithm", "ddpg".into()),
+            ("obs_dim", self.obs_dim.to_string()),
+            ("hidden", format!("{:?}", c.hidden)),
+            ("actor_lr", c.actor_lr.to_string()),
+            ("critic_lr", c.critic_lr.to_string()),
+            ("gamma", c.gamma.to_string()),
+            ("tau", c.tau.to_string()),
+            ("noise", format!("{:?}", c.noise)),
+        ] {
+            s.metadata.insert(k.into(), v);
+        }
+        s
+    }
+
+    fn restore(&mut self, s: &TensorStore) -> Result<(), String> {
+        if s.meta("algorithm")? != "ddpg" {
+            return Err(format!("checkpoint is {}, not ddpg", s.meta("algorithm")?));
+        }
+        let mut nets = self.nets.clone();
+        let (mut a, mut c) = (self.actor_opt.clone(), self.critic_opt.clone());
+        s.load_mlp("actor", &mut nets.actor)?;
+        s.load_mlp("actor_target", &mut nets.actor_target)?;
+        s.load_mlp("critic", &mut nets.critic)?;
+        s.load_mlp("critic_target", &mut nets.critic_target)?;
+        s.load_adam("actor", &mut a)?;
+        s.load_adam("critic", &mut c)?;
+        (self.nets, self.actor_opt, self.critic_opt) = (nets, a, c);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::mlp::uniform01;
+
+    pub(crate) fn small() -> DdpgConfig {
+        DdpgConfig {
+            hidden: vec![16, 16],
+            batch_size: 8,
+            ..DdpgConfig::default()
+        }
+    }
+
+    fn random_batch(n: usize, d: usize, seed: u64) -> Minibatch {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut u = || 2.0 * uniform01(&mut rng) - 1.0;
+        let mut b = Minibatch::zeros(n, d);
+        b.obs.mapv_inplace(|_| u());
+        b.next_obs.mapv_inplace(|_| u());
+        b.action.mapv_inplace(|_| u());
+        b.reward.mapv_inplace(|_| u());
+        b.done[0] = 1.0;
+        b
+    }
+
+    /// Both analytic gradients against central differences of [`Ddpg::losses`].
+    #[test]
+    fn critic_and_actor_gradients_match_finite_differences() {
+        let mut agent = Ddpg::new(small(), 3, 1).unwrap();
+        let batch = random_batch(8, 3, 2);
+        agent.work.batch = batch.clone();
+        agent.gradients();
+        let h = 1e-2_f32;
+        let tol = |a: f32, b: f32| (a - b).abs() <= 2e-3 + 3e-2 * a.abs().max(b.abs());
+        for (which, idx) in [(0usize, 0usize), (1, 3), (2, 17)] {
+            for critic in [true, false] {
+                let mut p = agent.clone();
+                let net = if critic { &mut p.nets.critic } else { &mut p.nets.actor };
+                let t = &mut net.layers[which].w.as_slice_mut().unwrap()[idx % 16];
+                let orig = *t;
+                *t = orig + h;
+                let up = p.losses(&batch);
+                let net = if critic { &mut p.nets.critic } else { &mut p.nets.actor };
+                net.layers[which].w.as_slice_mut().unwrap()[idx % 16] = orig - h;
+                let down = p.losses(&batch);
+                let (fd, an) = if critic {
+                    (
+                        (up.0 - down.0) / (2.0 * h),
+                        agent.work.critic_grads.layers[which].w.as_slice().unwrap()[idx % 16],
+                    )
+                } else {
+                    (
+                        (up.1 - down.1) / (2.0 * h),
+                        agent.work.actor_grads.layers[which].w.as_slice().unwrap()[idx % 16],
+                    )
+                };
+                assert!(tol(fd, an), "critic {critic} layer {which}: fd {fd} analytic {an}");
+            }
+        }
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_weights() {
+        let run = |seed| {
+            let mut a = Ddpg::new(small(), 3, seed).unwrap();
+            let b = random_batch(40, 3, 9);
+            for r in 0..40 {
+                a.remember(&Experience {
+                    obs: b.obs.row(r).to_vec(),
+                    action: b.action[r],
+                    reward: b.reward[r],
+                    next_obs: b.next_obs.row(r).to_vec(),
+                    done: r % 10 == 0,
+                });
+            }
+            for _ in 0..20 {
+                a.update();
+            }
+            a.nets
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5), run(6));
+    }
+
+    #[test]
+    fn checkpoint_round_trips_through_a_file() {
+        let mut a = Ddpg::new(small(), 3, 1).unwrap();
+        let b = random_batch(8, 3, 4);
+        for r in 0..8 {
+            a.remember(&Experience {
+                obs: b.obs.row(r).to_vec(),
+                action: b.action[r],
+                reward: b.reward[r],
+                next_obs: b.next_obs.row(r).to_vec(),
+                done: false,
+            });
+        }
+        a.update();
+        let dir = std::env::temp_dir().join(format!("ssa-drl-ddpg-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("agent.safetensors");
+        a.checkpoint().save(&path).unwrap();
+        let mut fresh = Ddpg::new(small(), 3, 99).unwrap();
+        fresh.restore(&TensorStore::load(&path).unwrap()).unwrap();
+        assert_eq!(fresh.nets, a.nets);
+        assert_eq!(fresh.actor_opt, a.actor_opt);
+        assert_eq!(fresh.critic_opt, a.critic_opt);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bad_hyperparameters_are_rejected_by_key() {
+        for (c, key) in [
+            (DdpgConfig { gamma: 1.5, ..small() }, "gamma"),
+            (DdpgConfig { tau: 0.0, ..small() }, "tau"),
+            (DdpgConfig { actor_lr: -1.0, ..small() }, "actor_lr"),
+            (DdpgConfig { hidden: vec![0], ..small() }, "hidden"),
+        ] {
+            let e = Ddpg::new(c, 3, 0).unwrap_err();
+            assert!(e.starts_with(key), "{e}");
+        }
+    }
+}

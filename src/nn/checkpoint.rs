@@ -1,0 +1,235 @@
+//! Checkpoints: named f32 tensors and string metadata in a safetensors file
+//! (<https://github.com/huggingface/safetensors>: an 8-byte little-endian header length, a JSON
+//! header of names, dtypes, shapes and byte offsets, then the raw little-endian data), so a trained
+//! actor can be read by PyTorch, numpy or another copy of this tool.
+//!
+//! Naming, for a network stored under `net` (e.g. `actor`, `critic_target`):
+//! - `net.l{i}.w`: layer `i`'s weight, shape `[inputs, outputs]` (note: the transpose of
+//!   PyTorch's `nn.Linear.weight`); `net.l{i}.b`: its bias, shape `[outputs]`;
+//! - `net.adam.m.{k}`, `net.adam.v.{k}`: Adam's moments of the `k`-th tensor (W, b alternating,
+//!   layer by layer), flat; metadata `net.adam.t`: Adam's step count.
+//!
+//! Agents add metadata such as `format`, `algorithm` and hyperparameters. Loading checks every
+//! shape against the network it restores into.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use safetensors::tensor::{Dtype, TensorView};
+use safetensors::SafeTensors;
+
+use super::{Adam, Mlp, NnError};
+
+/// An in-memory checkpoint: tensors by name and metadata.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TensorStore {
+    pub tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl TensorStore {
+    pub fn new() -> TensorStore {
+        TensorStore::default()
+    }
+
+    pub fn put(&mut self, name: String, shape: Vec<usize>, data: &[f32]) {
+        debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+        self.tensors.insert(name, (shape, data.to_vec()));
+    }
+
+    pub fn put_mlp(&mut self, prefix: &str, net: &Mlp) {
+        for (i, layer) in net.layers.iter().enumerate() {
+            let w = layer.w.as_slice().expect("standard layout");
+            let b = layer.b.as_slice().expect("standard layout");
+            self.put(format!("{prefix}.l{i}.w"), layer.w.shape().to_vec(), w);
+            self.put(format!("{prefix}.l{i}.b"), vec![b.len()], b);
+        }
+    }
+
+    pub fn put_adam(&mut self, prefix: &str, adam: &Adam) {
+        for (k, (m, v)) in adam.m.iter().zip(&adam.v).enumerate() {
+            self.put(format!("{prefix}.adam.m.{k}"), vec![m.len()], m);
+            self.put(format!("{prefix}.adam.v.{k}"), vec![v.len()], v);
+        }
+        self.metadata
+            .insert(format!("{prefix}.adam.t"), adam.t.to_string());
+    }
+
+    /// The tensor `name`, which must have `shape`.
+    pub fn get(&self, name: &str, shape: &[usize]) -> Result<&[f32], String> {
+        match self.tensors.get(name) {
+            None => Err(format!("tensor `{name}` missing")),
+            Some((s, _)) if s != shape => Err(format!(
+                "tensor `{name}` has shape {s:?}, the network needs {shape:?}"
+            )),
+            Some((_, d)) => Ok(d),
+        }
+    }
+
+    pub fn meta(&self, key: &str) -> Result<&str, String> {
+        self.metadata
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| format!("metadata `{key}` missing"))
+    }
+
+    /// Overwrites `net`'s weights with the stored ones.
+    pub fn load_mlp(&self, prefix: &str, net: &mut Mlp) -> Result<(), String> {
+        for (i, layer) in net.layers.iter_mut().enumerate() {
+            let w = self.get(&format!("{prefix}.l{i}.w"), layer.w.shape())?;
+            layer.w.as_slice_mut().expect("standard layout").copy_from_slice(w);
+            let b = self.get(&format!("{prefix}.l{i}.b"), layer.b.shape())?;
+            layer.b.as_slice_mut().expect("standard layout").copy_from_slice(b);
+        }
+        if self.tensors.contains_key(&format!("{prefix}.l{}.w", net.layers.len())) {
+            return Err(format!("`{prefix}` has more layers than the network"));
+        }
+        Ok(())
+    }
+
+    /// Overwrites `adam`'s moments and step count with the stored ones.
+    pub fn load_adam(&self, prefix: &str, adam: &mut Adam) -> Result<(), String> {
+        for (k, (m, v)) in adam.m.iter_mut().zip(adam.v.iter_mut()).enumerate() {
+            let (mn, vn) = (m.len(), v.len());
+            m.copy_from_slice(self.get(&format!("{prefix}.adam.m.{k}"), &[mn])?);
+            v.copy_from_slice(self.get(&format!("{prefix}.adam.v.{k}"), &[vn])?);
+        }
+        let key = format!("{prefix}.adam.t");
+        adam.t = self
+            .meta(&key)?
+            .parse()
+            .map_err(|e| format!("metadata `{key}`: {e}"))?;
+        Ok(())
+    }
+
+    pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
+        let bytes: Vec<(&String, &Vec<usize>, Vec<u8>)> = self
+            .tensors
+            .iter()
+            .map(|(name, (shape, data))| {
+                (
+                    name,
+                    shape,
+                    data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                )
+            })
+            .collect();
+        let views = bytes
+            .iter()
+            .map(|(name, shape, b)| {
+                TensorView::new(Dtype::F32, shape.to_vec(), b)
+                    .map(|v| (name.as_str(), v))
+                    .map_err(|e| format!("tensor `{name}`: {e}"))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let meta: HashMap<String, String> = self
+            .metadata
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
+    }
+
+    pub fn from_bytes(buffer: &[u8]) -> Result<TensorStore, String> {
+        let st = SafeTensors::deserialize(buffer).map_err(|e| e.to_string())?;
+        let (_, header) = SafeTensors::read_metadata(buffer).map_err(|e| e.to_string())?;
+        let mut store = TensorStore::new();
+        for (name, view) in st.tensors() {
+            if view.dtype() != Dtype::F32 {
+                return Err(format!(
+                    "tensor `{name}` is {:?}, expected F32",
+                    view.dtype()
+                ));
+            }
+            let data = view
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            store.tensors.insert(name, (view.shape().to_vec(), data));
+        }
+        if let Some(meta) = header.metadata() {
+            store.metadata = meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        }
+        Ok(store)
+    }
+
+    /// Writes the file atomically (a temporary file renamed over `path`).
+    pub fn save(&self, path: &Path) -> Result<(), NnError> {
+        let name = path.display().to_string();
+        let bytes = self.to_bytes().map_err(|problem| NnError::Format {
+            path: name.clone(),
+            problem,
+        })?;
+        let tmp = path.with_extension("safetensors.tmp");
+        let io = |source| NnError::Io {
+            path: name.clone(),
+            source,
+        };
+        std::fs::write(&tmp, bytes).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    pub fn load(path: &Path) -> Result<TensorStore, NnError> {
+        let name = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| NnError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        TensorStore::from_bytes(&bytes).map_err(|problem| NnError::Format {
+            path: name,
+            problem,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{Activation, AdamConfig, MlpSpec};
+    use rand_chacha::ChaCha8Rng;
+    use rand_core::SeedableRng;
+
+    #[test]
+    fn mlp_and_adam_round_trip_through_bytes() {
+        let spec = MlpSpec {
+            input: 3,
+            hidden: vec![8, 8],
+            output: 1,
+            output_activation: Activation::Tanh,
+        };
+        let net = Mlp::new(spec.clone(), &mut ChaCha8Rng::seed_from_u64(1));
+        let mut adam = Adam::for_mlp(AdamConfig::default(), &net);
+        adam.t = 17;
+        adam.m[2][3] = 0.5;
+        adam.v[5][0] = 1e-30;
+        let mut store = TensorStore::new();
+        store.put_mlp("actor", &net);
+        store.put_adam("actor", &adam);
+        let back = TensorStore::from_bytes(&store.to_bytes().unwrap()).unwrap();
+        assert_eq!(back, store);
+        let mut net2 = Mlp::new(spec, &mut ChaCha8Rng::seed_from_u64(2));
+        let mut adam2 = Adam::for_mlp(AdamConfig::default(), &net2);
+        back.load_mlp("actor", &mut net2).unwrap();
+        back.load_adam("actor", &mut adam2).unwrap();
+        assert_eq!(net2, net);
+        assert_eq!(adam2, adam);
+    }
+
+    #[test]
+    fn shape_mismatch_is_named() {
+        let mk = |h: usize| {
+            let spec = MlpSpec {
+                input: 3,
+                hidden: vec![h],
+                output: 1,
+                output_activation: Activation::Identity,
+            };
+            Mlp::new(spec, &mut ChaCha8Rng::seed_from_u64(1))
+        };
+        let mut store = TensorStore::new();
+        store.put_mlp("q", &mk(8));
+        let err = store.load_mlp("q", &mut mk(16)).unwrap_err();
+        assert!(err.contains("q.l0.w") && err.contains("[3, 8]"), "{err}");
+    }
+}

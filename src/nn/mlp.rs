@@ -1,0 +1,480 @@
+//! Multilayer perceptron: dense layers `z = x W + b` with ReLU between them and a chosen output
+//! activation, batched forward with a reusable cache, backward to parameter and input gradients.
+//!
+//! Layout: a batch is a row-major `batch x features` matrix; `W` is `inputs x outputs`, so a
+//! layer is one matrix multiply (`matrixmultiply` through `ndarray::linalg::general_mat_mul`,
+//! single-threaded, hence deterministic). Backward per layer, with `dA` the gradient of the loss
+//! with respect to the layer's output after its activation:
+//! `dZ = dA * act'(A)`, `dW = X^T dZ`, `db = sum_rows dZ`, `dX = dZ W^T`.
+
+use ndarray::linalg::general_mat_mul;
+use ndarray::{Array1, Array2, ArrayView2, Axis};
+use rand_core::Rng;
+
+/// Activation after a layer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    Identity,
+    Relu,
+    Tanh,
+}
+
+impl Activation {
+    #[inline]
+    fn apply(self, z: f32) -> f32 {
+        match self {
+            Activation::Identity => z,
+            Activation::Relu => z.max(0.0),
+            Activation::Tanh => z.tanh(),
+        }
+    }
+
+    /// Derivative expressed through the activation's output `y`.
+    #[inline]
+    fn derivative_from_output(self, y: f32) -> f32 {
+        match self {
+            Activation::Identity => 1.0,
+            Activation::Relu => {
+                if y > 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Activation::Tanh => 1.0 - y * y,
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Activation::Identity => "identity",
+            Activation::Relu => "relu",
+            Activation::Tanh => "tanh",
+        }
+    }
+}
+
+/// The shape of a network: input width, hidden widths (ReLU after each), output width and the
+/// output activation. The paper's nets are `hidden = [256; 4]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MlpSpec {
+    pub input: usize,
+    pub hidden: Vec<usize>,
+    pub output: usize,
+    pub output_activation: Activation,
+}
+
+impl MlpSpec {
+    /// Widths of every layer boundary: input, hidden..., output.
+    pub fn widths(&self) -> Vec<usize> {
+        let mut w = vec![self.input];
+        w.extend(&self.hidden);
+        w.push(self.output);
+        w
+    }
+
+    /// Multiply-adds of one forward pass for one sample.
+    pub fn macs_per_sample(&self) -> usize {
+        self.widths().windows(2).map(|p| p[0] * p[1]).sum()
+    }
+}
+
+/// One fully connected layer: `W` is `inputs x outputs`, `b` has `outputs` entries.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dense {
+    pub w: Array2<f32>,
+    pub b: Array1<f32>,
+}
+
+impl Dense {
+    pub fn zeros(inputs: usize, outputs: usize) -> Dense {
+        Dense {
+            w: Array2::zeros((inputs, outputs)),
+            b: Array1::zeros(outputs),
+        }
+    }
+
+    /// PyTorch's `nn.Linear` default: W and b uniform in +-1/sqrt(inputs).
+    pub fn init(inputs: usize, outputs: usize, rng: &mut impl Rng) -> Dense {
+        let bound = 1.0 / (inputs as f32).sqrt();
+        let mut d = Dense::zeros(inputs, outputs);
+        for x in d.w.iter_mut().chain(d.b.iter_mut()) {
+            *x = (2.0 * uniform01(rng) - 1.0) * bound;
+        }
+        d
+    }
+}
+
+/// Uniform in [0, 1) with 24 random bits (exact in f32).
+pub fn uniform01(rng: &mut impl Rng) -> f32 {
+    (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
+/// A multilayer perceptron.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp {
+    spec: MlpSpec,
+    pub layers: Vec<Dense>,
+}
+
+/// Gradients with the shapes of an [`Mlp`]'s parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MlpGrads {
+    pub layers: Vec<Dense>,
+}
+
+impl MlpGrads {
+    /// Parameter tensors as flat slices, in the order of [`Mlp::params_mut`].
+    pub fn tensors(&self) -> impl Iterator<Item = &[f32]> {
+        self.layers.iter().flat_map(|d| {
+            [
+                d.w.as_slice().expect("standard layout"),
+                d.b.as_slice().expect("standard layout"),
+            ]
+        })
+    }
+}
+
+/// Activations (and scratch for gradients) of one batched forward pass, reused between calls so
+/// that an update allocates nothing once warm.
+#[derive(Debug, Clone, Default)]
+pub struct MlpCache {
+    /// `acts[0]` is the input, `acts[i + 1]` the output of layer `i` after its activation.
+    acts: Vec<Array2<f32>>,
+    /// `delta[i]`: gradient of the loss with respect to `acts[i]`.
+    delta: Vec<Array2<f32>>,
+}
+
+impl MlpCache {
+    pub fn new() -> MlpCache {
+        MlpCache::default()
+    }
+
+    fn shape_for(&mut self, spec: &MlpSpec, batch: usize) {
+        let widths = spec.widths();
+        let fits = self.acts.len() == widths.len()
+            && self
+                .acts
+                .iter()
+                .zip(&widths)
+                .all(|(a, &w)| a.dim() == (batch, w));
+        if !fits {
+            self.acts = widths.iter().map(|&w| Array2::zeros((batch, w))).collect();
+            self.delta = widths.iter().map(|&w| Array2::zeros((batch, w))).collect();
+        }
+    }
+
+    /// The input buffer (`batch x input`), for callers that assemble inputs in place (a critic's
+    /// `[s, a]`); follow with [`Mlp::forward_prepared`].
+    pub fn input_mut(&mut self, spec: &MlpSpec, batch: usize) -> &mut Array2<f32> {
+        self.shape_for(spec, batch);
+        &mut self.acts[0]
+    }
+
+    /// The network output of the last forward pass (`batch x output`).
+    pub fn output(&self) -> ArrayView2<'_, f32> {
+        self.acts.last().expect("forward ran").view()
+    }
+
+    /// The input of the last forward pass.
+    pub fn input(&self) -> ArrayView2<'_, f32> {
+        self.acts[0].view()
+    }
+
+    /// Gradient with respect to the input from the last `backward(.., want_input_grad = true)`.
+    pub fn input_grad(&self) -> ArrayView2<'_, f32> {
+        self.delta[0].view()
+    }
+}
+
+impl Mlp {
+    /// A network with PyTorch's default initialisation drawn from `rng`.
+    pub fn new(spec: MlpSpec, rng: &mut impl Rng) -> Mlp {
+        let layers = spec
+            .widths()
+            .windows(2)
+            .map(|p| Dense::init(p[0], p[1], rng))
+            .collect();
+        Mlp { spec, layers }
+    }
+
+    pub fn spec(&self) -> &MlpSpec {
+        &self.spec
+    }
+
+    pub fn n_params(&self) -> usize {
+        self.layers.iter().map(|d| d.w.len() + d.b.len()).sum()
+    }
+
+    /// Zero gradients of this network's shape.
+    pub fn zero_grads(&self) -> MlpGrads {
+        MlpGrads {
+            layers: self
+                .layers
+                .iter()
+                .map(|d| Dense::zeros(d.w.nrows(), d.w.ncols()))
+                .collect(),
+        }
+    }
+
+    /// Parameter tensors (W then b, layer by layer) as flat slices.
+    pub fn tensors(&self) -> impl Iterator<Item = &[f32]> {
+        self.layers.iter().flat_map(|d| {
+            [
+                d.w.as_slice().expect("standard layout"),
+                d.b.as_slice().expect("standard layout"),
+            ]
+        })
+    }
+
+    /// Mutable parameter tensors in the order of [`Mlp::tensors`].
+    pub fn params_mut(&mut self) -> impl Iterator<Item = &mut [f32]> {
+        self.layers.iter_mut().flat_map(|d| {
+            [
+                d.w.as_slice_mut().expect("standard layout"),
+                d.b.as_slice_mut().expect("standard layout"),
+            ]
+        })
+    }
+
+    fn activation(&self, layer: usize) -> Activation {
+        if layer + 1 == self.layers.len() {
+            self.spec.output_activation
+        } else {
+            Activation::Relu
+        }
+    }
+
+    /// Batched forward of `x` (`batch x input`); the output is `cache.output()`.
+    pub fn forward<'c>(&self, x: ArrayView2<f32>, cache: &'c mut MlpCache) -> ArrayView2<'c, f32> {
+        assert_eq!(x.ncols(), self.spec.input, "input width");
+        cache.input_mut(&self.spec, x.nrows()).assign(&x);
+        self.forward_prepared(cache);
+        cache.output()
+    }
+
+    /// Batched forward of the input already written into `cache.input_mut`.
+    pub fn forward_prepared(&self, cache: &mut MlpCache) {
+        for (i, layer) in self.layers.iter().enumerate() {
+            let (before, after) = cache.acts.split_at_mut(i + 1);
+            let x = &before[i];
+            let z = &mut after[0];
+            // z = b (broadcast), then z += x W: one pass for the bias, one for the activation.
+            for mut row in z.rows_mut() {
+                row.assign(&layer.b);
+            }
+            general_mat_mul(1.0, x, &layer.w, 1.0, z);
+            let act = self.activation(i);
+            if act != Activation::Identity {
+                z.mapv_inplace(|v| act.apply(v));
+            }
+        }
+    }
+
+    /// Backward pass after [`Mlp::forward`] on the same cache. `d_out` is the gradient of the loss
+    /// with respect to the network output. Writes parameter gradients into `grads` (overwriting)
+    /// if given, and the input gradient into `cache.input_grad()` if `want_input_grad`.
+    pub fn backward(
+        &self,
+        cache: &mut MlpCache,
+        d_out: ArrayView2<f32>,
+        mut grads: Option<&mut MlpGrads>,
+        want_input_grad: bool,
+    ) {
+        let n = self.layers.len();
+        cache.delta[n].assign(&d_out);
+        for i in (0..n).rev() {
+            let layer = &self.layers[i];
+            let act = self.activation(i);
+            let (lower, upper) = cache.delta.split_at_mut(i + 1);
+            let dz = &mut upper[0];
+            if act != Activation::Identity {
+                // dZ = dA * act'(A), in place.
+                ndarray::Zip::from(&mut *dz)
+                    .and(&cache.acts[i + 1])
+                    .for_each(|d, &y| *d *= act.derivative_from_output(y));
+            }
+            if let Some(g) = grads.as_deref_mut() {
+                let gl = &mut g.layers[i];
+                general_mat_mul(1.0, &cache.acts[i].t(), &*dz, 0.0, &mut gl.w);
+                gl.b.assign(&dz.sum_axis(Axis(0)));
+            }
+            if i > 0 || want_input_grad {
+                general_mat_mul(1.0, &*dz, &layer.w.t(), 0.0, &mut lower[i]);
+            }
+        }
+    }
+
+    /// Forward of one sample without the cache or a matrix multiply (a batch of one would pack
+    /// whole weight matrices for one row). `scratch` is reused between calls. Results agree with
+    /// [`Mlp::forward`] to rounding (the summation order differs).
+    pub fn forward_one(&self, x: &[f32], scratch: &mut Vec<f32>) -> Vec<f32> {
+        assert_eq!(x.len(), self.spec.input, "input width");
+        let mut cur = x.to_vec();
+        for (i, layer) in self.layers.iter().enumerate() {
+            let outputs = layer.b.len();
+            scratch.clear();
+            scratch.extend_from_slice(layer.b.as_slice().expect("standard layout"));
+            vec_mat_acc(
+                &cur,
+                layer.w.as_slice().expect("standard layout"),
+                outputs,
+                scratch,
+            );
+            let act = self.activation(i);
+            cur.clear();
+            cur.extend(scratch.iter().map(|&v| act.apply(v)));
+        }
+        cur
+    }
+}
+
+/// `y += x W` for a row vector `x` and row-major `W` (`x.len() x outputs`), as a sum of scaled
+/// rows (no reductions, so vector width does not change the result). Uses AVX2 when present.
+fn vec_mat_acc(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above).
+            unsafe { vec_mat_acc_avx2(x, w, outputs, y) };
+            return;
+        }
+    }
+    vec_mat_acc_generic(x, w, outputs, y);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn vec_mat_acc_avx2(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
+    vec_mat_acc_generic(x, w, outputs, y);
+}
+
+#[inline(always)]
+fn vec_mat_acc_generic(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
+    for (xi, row) in x.iter().zip(w.chunks_exact(outputs)) {
+        for (yj, wij) in y.iter_mut().zip(row) {
+            *yj += xi * wij;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::loss::mse;
+    use rand_chacha::ChaCha8Rng;
+    use rand_core::SeedableRng;
+
+    fn net(act: Activation, hidden: Vec<usize>, seed: u64) -> Mlp {
+        let spec = MlpSpec {
+            input: 3,
+            hidden,
+            output: 2,
+            output_activation: act,
+        };
+        Mlp::new(spec, &mut ChaCha8Rng::seed_from_u64(seed))
+    }
+
+    fn batch(rows: usize, cols: usize, seed: u64) -> Array2<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Array2::from_shape_fn((rows, cols), |_| 2.0 * uniform01(&mut rng) - 1.0)
+    }
+
+    /// MSE of the net's output to `target`, evaluated in f64 from the f32 forward.
+    fn loss_of(m: &Mlp, x: &Array2<f32>, target: &Array2<f32>) -> f64 {
+        let mut c = MlpCache::new();
+        let y = m.forward(x.view(), &mut c).to_owned();
+        mse(y.view(), target.view()).0 as f64
+    }
+
+    /// Central finite differences against the analytic gradient, for a few entries of every
+    /// parameter tensor and the input.
+    fn check_gradients(act: Activation, hidden: Vec<usize>) {
+        let m = net(act, hidden, 3);
+        let x = batch(7, 3, 4);
+        let target = batch(7, 2, 5);
+        let mut cache = MlpCache::new();
+        let y = m.forward(x.view(), &mut cache).to_owned();
+        let (_, d_out) = mse(y.view(), target.view());
+        let mut grads = m.zero_grads();
+        m.backward(&mut cache, d_out.view(), Some(&mut grads), true);
+        // Small steps: a ReLU kink inside [p - h, p + h] would spoil the difference.
+        let h = 1e-3_f32;
+        let tol = |a: f64, b: f64| (a - b).abs() <= 5e-4 + 2e-2 * a.abs().max(b.abs());
+        for l in 0..m.layers.len() {
+            for idx in [0usize, 1, 5] {
+                let mut p = m.clone();
+                let n = p.layers[l].w.len();
+                let k = idx % n;
+                let orig = p.layers[l].w.as_slice().unwrap()[k];
+                p.layers[l].w.as_slice_mut().unwrap()[k] = orig + h;
+                let up = loss_of(&p, &x, &target);
+                p.layers[l].w.as_slice_mut().unwrap()[k] = orig - h;
+                let down = loss_of(&p, &x, &target);
+                let fd = (up - down) / (2.0 * h as f64);
+                let an = grads.layers[l].w.as_slice().unwrap()[k] as f64;
+                assert!(tol(fd, an), "{act:?} layer {l} w[{k}]: fd {fd} analytic {an}");
+            }
+            let mut p = m.clone();
+            let orig = p.layers[l].b[0];
+            p.layers[l].b[0] = orig + h;
+            let up = loss_of(&p, &x, &target);
+            p.layers[l].b[0] = orig - h;
+            let down = loss_of(&p, &x, &target);
+            let fd = (up - down) / (2.0 * h as f64);
+            let an = grads.layers[l].b[0] as f64;
+            assert!(tol(fd, an), "{act:?} layer {l} b[0]: fd {fd} analytic {an}");
+        }
+        for (r, c) in [(0, 0), (3, 1), (6, 2)] {
+            let mut xp = x.clone();
+            xp[[r, c]] += h;
+            let up = loss_of(&m, &xp, &target);
+            xp[[r, c]] -= 2.0 * h;
+            let down = loss_of(&m, &xp, &target);
+            let fd = (up - down) / (2.0 * h as f64);
+            let an = cache.input_grad()[[r, c]] as f64;
+            assert!(tol(fd, an), "{act:?} input [{r},{c}]: fd {fd} analytic {an}");
+        }
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_dense_only() {
+        check_gradients(Activation::Identity, vec![]);
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_relu_hidden_identity_head() {
+        check_gradients(Activation::Identity, vec![16, 8]);
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_relu_hidden_tanh_head() {
+        check_gradients(Activation::Tanh, vec![16, 16, 8]);
+    }
+
+    #[test]
+    fn same_seed_same_weights_and_batch_one_agrees_with_batched() {
+        let a = net(Activation::Tanh, vec![32, 32], 9);
+        assert_eq!(a, net(Activation::Tanh, vec![32, 32], 9));
+        assert_ne!(a, net(Activation::Tanh, vec![32, 32], 10));
+        let x = batch(5, 3, 1);
+        let mut cache = MlpCache::new();
+        let y = a.forward(x.view(), &mut cache).to_owned();
+        let mut scratch = Vec::new();
+        for r in 0..5 {
+            let one = a.forward_one(x.row(r).as_slice().unwrap(), &mut scratch);
+            for c in 0..2 {
+                assert!((one[c] - y[[r, c]]).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn default_init_is_bounded_by_fan_in() {
+        let m = net(Activation::Tanh, vec![256], 1);
+        let bound = 1.0 / 3f32.sqrt();
+        assert!(m.layers[0].w.iter().all(|w| w.abs() <= bound));
+        assert!(m.layers[0].w.iter().any(|w| w.abs() > 0.9 * bound));
+        assert_eq!(m.n_params(), 3 * 256 + 256 + 256 * 2 + 2);
+    }
+}

@@ -1,0 +1,97 @@
+//! Neural networks for the DRL agents (section III.C: four fully connected hidden layers of 256,
+//! ReLU, tanh on the actor output, Adam), in pure Rust on `ndarray` with hand-written forward and
+//! backward passes, so that the tool builds and runs with `cargo` alone.
+//!
+//! - [`mlp`]: dense layers, [`Mlp`] with configurable hidden sizes, batched forward (matrix
+//!   multiply by `matrixmultiply`, AVX-512 kernels on, single-threaded) and a batch-1 fast path,
+//!   backward to parameter and input gradients, PyTorch's default initialisation from a seeded RNG.
+//! - [`adam`]: the Adam optimiser and the soft (Polyak) target update.
+//! - [`loss`]: mean squared error.
+//! - [`checkpoint`]: safetensors files of weights and optimiser state.
+//! - [`FlushToZero`]: a per-thread guard that flushes denormals to zero; Adam's second moments
+//!   decay into the denormal range and were measured here to slow an update by an order of
+//!   magnitude without it.
+//!
+//! Everything is f32, deterministic and owns no global state: the same weights, inputs and RNG
+//! seed give bit-identical results whatever other threads do.
+
+pub mod adam;
+pub mod checkpoint;
+pub mod loss;
+pub mod mlp;
+
+pub use adam::{soft_update, Adam, AdamConfig};
+pub use mlp::{Activation, Dense, Mlp, MlpCache, MlpGrads, MlpSpec};
+
+/// While alive, the current thread flushes denormal f32 results and inputs to zero (MXCSR FTZ and
+/// DAZ on x86_64; a no-op elsewhere). Restores the previous mode on drop, so it can wrap any
+/// update without leaking the mode into the caller's code.
+pub struct FlushToZero {
+    #[cfg(target_arch = "x86_64")]
+    saved: u32,
+}
+
+#[cfg(target_arch = "x86_64")]
+const FTZ_DAZ: u32 = 0x8040; // bit 15 flush-to-zero, bit 6 denormals-are-zero
+
+impl FlushToZero {
+    #[allow(deprecated)] // _mm_getcsr/_mm_setcsr are deprecated in favour of asm, still correct
+    pub fn new() -> FlushToZero {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: SSE is part of the x86_64 baseline; only the FTZ/DAZ bits change.
+            let saved = unsafe { std::arch::x86_64::_mm_getcsr() };
+            unsafe { std::arch::x86_64::_mm_setcsr(saved | FTZ_DAZ) };
+            FlushToZero { saved }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        FlushToZero {}
+    }
+}
+
+impl Default for FlushToZero {
+    fn default() -> Self {
+        FlushToZero::new()
+    }
+}
+
+impl Drop for FlushToZero {
+    #[allow(deprecated)]
+    fn drop(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: restores the exact MXCSR value read in `new`.
+        unsafe {
+            std::arch::x86_64::_mm_setcsr(self.saved)
+        };
+    }
+}
+
+/// Errors of the network layer (checkpoints).
+#[derive(Debug, thiserror::Error)]
+pub enum NnError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {problem}")]
+    Format { path: String, problem: String },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flush_to_zero_flushes_and_restores() {
+        let tiny = std::hint::black_box(1e-38_f32);
+        let half = std::hint::black_box(0.01_f32);
+        assert!(tiny * half > 0.0, "denormal without the guard");
+        {
+            let _g = FlushToZero::new();
+            #[cfg(target_arch = "x86_64")]
+            assert_eq!(std::hint::black_box(tiny) * half, 0.0);
+        }
+        assert!(tiny * half > 0.0, "mode restored");
+    }
+}
