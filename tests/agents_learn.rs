@@ -99,3 +99,54 @@ fn sac_solves_the_point_mass() {
     let results = solve_point_mass(&mut agent, 300);
     assert_near_optimal("sac", &results);
 }
+
+fn section_env(id: &str) -> TrainEnv {
+    let line = Line::shipped();
+    TrainEnv::new(line.section(id).unwrap(), line.vehicle(), &EnvConfig::default()).unwrap()
+}
+
+/// Unshielded DDPG on down-4 (54 steps): from an untrained actor that crawls (about twice the
+/// schedule), it learns to run the section within the paper's 30 s margin of the schedule at a
+/// fraction of the initial cost. The reward (eqs. 13-16) has no term for stopping exactly, so the
+/// unshielded agent may still arrive moving (counted as overspeed): that is the shield's job.
+#[test]
+fn unshielded_ddpg_learns_to_run_a_section_on_time() {
+    let env = section_env("down-4");
+    let config = DdpgConfig {
+        hidden: vec![64, 64],
+        actor_lr: 1e-3,
+        critic_lr: 1e-3,
+        batch_size: 64,
+        noise: NoiseConfig::Gaussian { lambda: 0.3 },
+        ..DdpgConfig::default()
+    };
+    let mut agent = Ddpg::new(config, 3, 3).unwrap();
+    let before = evaluate(&agent, &env).unwrap().summary;
+    let training = TrainingConfig {
+        episodes: 120,
+        warmup_steps: 500,
+        update_every: 1, // more updates per step than t_up = 5, to keep the test short
+        reward_scale: 0.01,
+    };
+    let records = train(&mut agent, &env, &training, &mut Unshielded).unwrap();
+    assert_eq!(records.len(), 120);
+    assert_eq!(records.last().unwrap().updates, 120 * 54 - 500);
+    assert!(records.iter().all(|r| r.interventions == 0));
+    let after = evaluate(&agent, &env).unwrap().summary;
+    let schedule = env.scheduled_time_s();
+    assert!(
+        before.running_time_s > schedule + 60.0,
+        "untrained: {before:?}"
+    );
+    assert!(
+        (after.running_time_s - schedule).abs() <= 30.0,
+        "trained running time {} s vs schedule {schedule} s",
+        after.running_time_s
+    );
+    assert!(
+        after.return_ > 0.3 * before.return_,
+        "return {} (untrained {})",
+        after.return_,
+        before.return_
+    );
+}
