@@ -167,7 +167,10 @@ pub fn filled_agent(algorithm: &str, n: usize) -> Box<dyn Agent> {
 pub fn ddpg_update_flops(obs_dim: usize, hidden: &[usize], batch: usize) -> f64 {
     let actor = spec_macs(obs_dim, hidden, 1);
     let critic = spec_macs(obs_dim + 1, hidden, 1);
-    let (a_first, c_first) = (first_macs(obs_dim, hidden, 1), first_macs(obs_dim + 1, hidden, 1));
+    let (a_first, c_first) = (
+        first_macs(obs_dim, hidden, 1),
+        first_macs(obs_dim + 1, hidden, 1),
+    );
     let macs = actor + critic // targets
         + critic + critic + (critic - c_first) // critic fwd, dW, dX
         + actor + critic + critic // mu(s), Q(s, mu), dQ/dX all layers
@@ -210,13 +213,26 @@ fn first_macs(input: usize, hidden: &[usize], output: usize) -> usize {
     input * hidden.first().copied().unwrap_or(output)
 }
 
-/// Times one update (`batches` single updates) and reports ms and GFLOP/s lines.
+/// Nanoseconds this thread has run on a CPU (Linux `/proc/thread-self/schedstat`), if available.
+/// On a shared machine this excludes the time other processes held the core.
+pub fn thread_cpu_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
+/// Times 200 single updates and reports wall-clock ms, GFLOP/s, and (on Linux) the thread's
+/// on-CPU ms per update, which is what the core delivered when other work shares it.
 fn update_measurements(name: &str, agent: &mut dyn Agent, flops: f64) -> Vec<Measurement> {
     for _ in 0..10 {
         agent.update(); // warm caches, allocations and Adam's moments
     }
+    let mut cpu_ms = Vec::new();
     let t = measure_ns(name, 200, 1, || {
+        let before = thread_cpu_ns();
         black_box(agent.update());
+        if let (Some(a), Some(b)) = (before, thread_cpu_ns()) {
+            cpu_ms.push(b.saturating_sub(a) as f64 / 1e6);
+        }
     });
     let ms = Measurement {
         name: format!("{name} ({:.2} GFLOP)", flops / 1e9),
@@ -230,9 +246,31 @@ fn update_measurements(name: &str, agent: &mut dyn Agent, flops: f64) -> Vec<Mea
         unit: "GFLOP/s",
         median: flops / t.median,
         p99: flops / t.p99,
-        ..t
+        ..t.clone()
     };
-    vec![ms, rate]
+    let mut out = vec![ms, rate];
+    // The first call is measure_ns's warm-up; keep the timed ones.
+    let timed = cpu_ms.split_off(cpu_ms.len().saturating_sub(t.batches));
+    if timed.len() == t.batches {
+        let mut sorted = timed;
+        sorted.sort_by(f64::total_cmp);
+        let (median, p99) = (quantile(&sorted, 0.5), quantile(&sorted, 0.99));
+        out.push(Measurement {
+            name: format!("{name} on-CPU time"),
+            unit: "ms",
+            median,
+            p99,
+            ..t.clone()
+        });
+        out.push(Measurement {
+            name: format!("{name} on-CPU throughput"),
+            unit: "GFLOP/s",
+            median: flops / (median * 1e6),
+            p99: flops / (p99 * 1e6),
+            ..t
+        });
+    }
+    out
 }
 
 /// Topic `nn`: one DDPG and one SAC update (batch 256, the paper's 4x256 networks, one thread)
@@ -260,7 +298,8 @@ fn nn_topic() -> Vec<Measurement> {
     one.median /= 1e3;
     one.p99 /= 1e3;
     out.push(one);
-    let rows = ndarray::Array2::from_shape_fn((256, OBS_DIM), |(r, c)| ((r * 7 + c) % 13) as f32 / 13.0);
+    let rows =
+        ndarray::Array2::from_shape_fn((256, OBS_DIM), |(r, c)| ((r * 7 + c) % 13) as f32 / 13.0);
     let mut cache = crate::nn::MlpCache::new();
     let mut level = measure_ns("ddpg actor forward (batch 256, 4x256)", 300, 5, || {
         black_box(ddpg.greedy_batch(rows.view(), &mut cache));

@@ -60,7 +60,10 @@ impl TrainingConfig {
             return bad("update_every", "must be at least 1".into());
         }
         if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
-            return bad("reward_scale", format!("{} must be positive", self.reward_scale));
+            return bad(
+                "reward_scale",
+                format!("{} must be positive", self.reward_scale),
+            );
         }
         Ok(())
     }

@@ -5,7 +5,9 @@
 
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
-use ssa_drl::agents::{Agent, Ddpg, DdpgConfig, Experience, NoiseConfig, Sac, SacConfig, Temperature};
+use ssa_drl::agents::{
+    Agent, Ddpg, DdpgConfig, Experience, NoiseConfig, Sac, SacConfig, Temperature,
+};
 use ssa_drl::env::{EnvConfig, TrainEnv};
 use ssa_drl::line::Line;
 use ssa_drl::training::{evaluate, train, TrainingConfig, Unshielded};
@@ -62,7 +64,10 @@ fn solve_point_mass(agent: &mut dyn Agent, episodes: usize) -> Vec<(f32, f32, f3
 fn assert_near_optimal(name: &str, results: &[(f32, f32, f32)]) {
     for &(optimal, ret, end) in results {
         // Doing nothing from |x0| >= 0.3 costs at least 0.72; the optimum at most 0.61.
-        assert!(ret >= optimal - 0.1, "{name}: return {ret} vs optimal {optimal}");
+        assert!(
+            ret >= optimal - 0.1,
+            "{name}: return {ret} vs optimal {optimal}"
+        );
         assert!(end.abs() < 0.1, "{name}: ends at {end}");
     }
 }
@@ -102,7 +107,12 @@ fn sac_solves_the_point_mass() {
 
 fn section_env(id: &str) -> TrainEnv {
     let line = Line::shipped();
-    TrainEnv::new(line.section(id).unwrap(), line.vehicle(), &EnvConfig::default()).unwrap()
+    TrainEnv::new(
+        line.section(id).unwrap(),
+        line.vehicle(),
+        &EnvConfig::default(),
+    )
+    .unwrap()
 }
 
 /// Unshielded DDPG on down-4 (54 steps): from an untrained actor that crawls (about twice the

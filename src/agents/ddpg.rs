@@ -150,7 +150,9 @@ impl Ddpg {
         let n = b.len();
 
         // Eq. (10): y = r + gamma (1 - d) Q'(s', mu'(s')), from the target networks.
-        let a_next = nets.actor_target.forward(b.next_obs.view(), &mut w.actor_target);
+        let a_next = nets
+            .actor_target
+            .forward(b.next_obs.view(), &mut w.actor_target);
         let a_next = a_next.column(0).to_owned();
         let input = w.critic_target.input_mut(nets.critic_target.spec(), n);
         critic_input(input, b.next_obs.view(), a_next.view());
@@ -168,14 +170,23 @@ impl Ddpg {
 
         // Deterministic policy gradient: minimise -mean Q(s, mu(s)); dQ/da from the critic's
         // input gradient, then back through the actor.
-        let mu = nets.actor.forward(b.obs.view(), &mut w.actor).column(0).to_owned();
+        let mu = nets
+            .actor
+            .forward(b.obs.view(), &mut w.actor)
+            .column(0)
+            .to_owned();
         let input = w.critic_at_mu.input_mut(nets.critic.spec(), n);
         critic_input(input, b.obs.view(), mu.view());
         nets.critic.forward_prepared(&mut w.critic_at_mu);
         let actor_loss = -w.critic_at_mu.output().mean().unwrap_or(0.0);
         let d_out = Array2::from_elem((n, 1), -1.0 / n as f32);
-        nets.critic.backward(&mut w.critic_at_mu, d_out.view(), None, true);
-        let d_mu = w.critic_at_mu.input_grad().slice(ndarray::s![.., self.obs_dim..]).to_owned();
+        nets.critic
+            .backward(&mut w.critic_at_mu, d_out.view(), None, true);
+        let d_mu = w
+            .critic_at_mu
+            .input_grad()
+            .slice(ndarray::s![.., self.obs_dim..])
+            .to_owned();
         nets.actor
             .backward(&mut w.actor, d_mu.view(), Some(&mut w.actor_grads), false);
         (critic_loss, actor_loss)
@@ -185,12 +196,27 @@ impl Ddpg {
     pub fn losses(&self, b: &Minibatch) -> (f32, f32) {
         let n = b.len();
         let (mut ca, mut cb) = (MlpCache::new(), MlpCache::new());
-        let a_next = self.nets.actor_target.forward(b.next_obs.view(), &mut ca).column(0).to_owned();
-        let q_next = critic_forward(&self.nets.critic_target, b.next_obs.view(), &a_next, &mut cb);
+        let a_next = self
+            .nets
+            .actor_target
+            .forward(b.next_obs.view(), &mut ca)
+            .column(0)
+            .to_owned();
+        let q_next = critic_forward(
+            &self.nets.critic_target,
+            b.next_obs.view(),
+            &a_next,
+            &mut cb,
+        );
         let y = &b.reward + &((1.0 - &b.done) * &q_next * self.config.gamma);
         let q = critic_forward(&self.nets.critic, b.obs.view(), &b.action, &mut cb);
         let critic_loss = (&q - &y).mapv(|d| d * d).sum() / n as f32;
-        let mu = self.nets.actor.forward(b.obs.view(), &mut ca).column(0).to_owned();
+        let mu = self
+            .nets
+            .actor
+            .forward(b.obs.view(), &mut ca)
+            .column(0)
+            .to_owned();
         let q_mu = critic_forward(&self.nets.critic, b.obs.view(), &mu, &mut cb);
         (critic_loss, -q_mu.mean().unwrap_or(0.0))
     }
@@ -202,7 +228,11 @@ fn critic_forward(
     action: &Array1<f32>,
     cache: &mut MlpCache,
 ) -> Array1<f32> {
-    critic_input(cache.input_mut(critic.spec(), obs.nrows()), obs, action.view());
+    critic_input(
+        cache.input_mut(critic.spec(), obs.nrows()),
+        obs,
+        action.view(),
+    );
     critic.forward_prepared(cache);
     cache.output().column(0).to_owned()
 }
@@ -258,8 +288,16 @@ impl Agent for Ddpg {
         self.actor_opt
             .step_mlp(&mut self.nets.actor, &self.work.actor_grads);
         // theta' <- tau theta + (1 - tau) theta' for both targets.
-        soft_update(&mut self.nets.critic_target, &self.nets.critic, self.config.tau);
-        soft_update(&mut self.nets.actor_target, &self.nets.actor, self.config.tau);
+        soft_update(
+            &mut self.nets.critic_target,
+            &self.nets.critic,
+            self.config.tau,
+        );
+        soft_update(
+            &mut self.nets.actor_target,
+            &self.nets.actor,
+            self.config.tau,
+        );
         UpdateStats {
             critic_loss,
             actor_loss,
@@ -346,12 +384,20 @@ mod tests {
         for (which, idx) in [(0usize, 0usize), (1, 3), (2, 17)] {
             for critic in [true, false] {
                 let mut p = agent.clone();
-                let net = if critic { &mut p.nets.critic } else { &mut p.nets.actor };
+                let net = if critic {
+                    &mut p.nets.critic
+                } else {
+                    &mut p.nets.actor
+                };
                 let t = &mut net.layers[which].w.as_slice_mut().unwrap()[idx % 16];
                 let orig = *t;
                 *t = orig + h;
                 let up = p.losses(&batch);
-                let net = if critic { &mut p.nets.critic } else { &mut p.nets.actor };
+                let net = if critic {
+                    &mut p.nets.critic
+                } else {
+                    &mut p.nets.actor
+                };
                 net.layers[which].w.as_slice_mut().unwrap()[idx % 16] = orig - h;
                 let down = p.losses(&batch);
                 let (fd, an) = if critic {
@@ -365,7 +411,10 @@ mod tests {
                         agent.work.actor_grads.layers[which].w.as_slice().unwrap()[idx % 16],
                     )
                 };
-                assert!(tol(fd, an), "critic {critic} layer {which}: fd {fd} analytic {an}");
+                assert!(
+                    tol(fd, an),
+                    "critic {critic} layer {which}: fd {fd} analytic {an}"
+                );
             }
         }
     }
@@ -422,10 +471,34 @@ mod tests {
     #[test]
     fn bad_hyperparameters_are_rejected_by_key() {
         for (c, key) in [
-            (DdpgConfig { gamma: 1.5, ..small() }, "gamma"),
-            (DdpgConfig { tau: 0.0, ..small() }, "tau"),
-            (DdpgConfig { actor_lr: -1.0, ..small() }, "actor_lr"),
-            (DdpgConfig { hidden: vec![0], ..small() }, "hidden"),
+            (
+                DdpgConfig {
+                    gamma: 1.5,
+                    ..small()
+                },
+                "gamma",
+            ),
+            (
+                DdpgConfig {
+                    tau: 0.0,
+                    ..small()
+                },
+                "tau",
+            ),
+            (
+                DdpgConfig {
+                    actor_lr: -1.0,
+                    ..small()
+                },
+                "actor_lr",
+            ),
+            (
+                DdpgConfig {
+                    hidden: vec![0],
+                    ..small()
+                },
+                "hidden",
+            ),
         ] {
             let e = Ddpg::new(c, 3, 0).unwrap_err();
             assert!(e.starts_with(key), "{e}");

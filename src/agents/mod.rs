@@ -89,7 +89,9 @@ pub(crate) fn check_common(
     lrs: &[(&str, f32)],
 ) -> Result<(), String> {
     if hidden.contains(&0) {
-        return Err(format!("hidden: {hidden:?}: every layer needs at least one unit"));
+        return Err(format!(
+            "hidden: {hidden:?}: every layer needs at least one unit"
+        ));
     }
     if !(0.0..=1.0).contains(&gamma) {
         return Err(format!("gamma: {gamma} must lie in [0, 1]"));

@@ -38,15 +38,15 @@ impl NoiseConfig {
                 sigma,
                 mu,
                 dt,
-            } => {
-                theta.is_finite() && theta >= 0.0 && sigma >= 0.0 && mu.is_finite() && dt > 0.0
-            }
+            } => theta.is_finite() && theta >= 0.0 && sigma >= 0.0 && mu.is_finite() && dt > 0.0,
             NoiseConfig::Gaussian { lambda } => lambda.is_finite() && lambda >= 0.0,
         };
         if ok {
             Ok(())
         } else {
-            Err(format!("{self:?}: parameters must be finite and non-negative (dt positive)"))
+            Err(format!(
+                "{self:?}: parameters must be finite and non-negative (dt positive)"
+            ))
         }
     }
 }
@@ -92,7 +92,9 @@ impl Noise {
                 mu,
                 dt,
             } => {
-                self.state + theta * (mu - self.state) * dt + sigma * dt.sqrt() * standard_normal(rng)
+                self.state
+                    + theta * (mu - self.state) * dt
+                    + sigma * dt.sqrt() * standard_normal(rng)
             }
             NoiseConfig::Gaussian { lambda } => lambda * standard_normal(rng),
         }
@@ -152,9 +154,8 @@ mod tests {
         let (_, v) = moments(&xs);
         let expected = (sigma * sigma / (1.0 - (1.0 - theta).powi(2))) as f64;
         assert!((v / expected - 1.0).abs() < 0.1, "{v} vs {expected}");
-        let lag1: f64 = xs.windows(2).map(|w| (w[0] * w[1]) as f64).sum::<f64>()
-            / (xs.len() - 1) as f64
-            / v;
+        let lag1: f64 =
+            xs.windows(2).map(|w| (w[0] * w[1]) as f64).sum::<f64>() / (xs.len() - 1) as f64 / v;
         assert!((lag1 - 0.85).abs() < 0.05, "lag-1 correlation {lag1}");
         n.reset();
         assert_eq!(n.state, 0.0);

@@ -132,7 +132,7 @@ impl ReplayBuffer {
         let d = self.obs_dim;
         for r in 0..out.len() {
             // Multiply-shift maps 64 random bits onto [0, n) (bias below 2^-40 for our sizes).
-            let j = ((rng.next_u64() >> 32) * n >> 32) as usize;
+            let j = (((rng.next_u64() >> 32) * n) >> 32) as usize;
             let src = j * d..(j + 1) * d;
             for (dst, &x) in out.obs.row_mut(r).iter_mut().zip(&self.obs[src.clone()]) {
                 *dst = x;

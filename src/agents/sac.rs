@@ -275,16 +275,23 @@ impl Sac {
         // min_k Q_k(s, a_pi), kept with their caches for the policy gradient below.
         let q1_pi = q_forward(&nets.q1, b.obs.view(), &a_pi, &mut w.q1_pi);
         let q2_pi = q_forward(&nets.q2, b.obs.view(), &a_pi, &mut w.q2_pi);
-        let q_min = ndarray::Zip::from(&q1_pi).and(&q2_pi).map_collect(|&a, &b| a.min(b));
+        let q_min = ndarray::Zip::from(&q1_pi)
+            .and(&q2_pi)
+            .map_collect(|&a, &b| a.min(b));
 
         // H(5): J_V = mean (V(s) - [min Q(s, a_pi) - alpha log pi])^2.
         let v_target_values = &q_min - &(&log_pi * alpha);
         nets.v.forward(b.obs.view(), &mut w.v);
         let (value_loss, d_v) = mse(w.v.output(), v_target_values.insert_axis(Axis(1)).view());
-        nets.v.backward(&mut w.v, d_v.view(), Some(&mut w.v_grads), false);
+        nets.v
+            .backward(&mut w.v, d_v.view(), Some(&mut w.v_grads), false);
 
         // H(7)-(8): J_Q = mean (Q_k(s, a) - [r + gamma (1 - d) V'(s')])^2, k = 1, 2.
-        let v_next = nets.v_target.forward(b.next_obs.view(), &mut w.v_target).column(0).to_owned();
+        let v_next = nets
+            .v_target
+            .forward(b.next_obs.view(), &mut w.v_target)
+            .column(0)
+            .to_owned();
         let q_hat = (&b.reward + &((1.0 - &b.done) * &v_next * gamma)).insert_axis(Axis(1));
         let mut critic_loss = 0.0;
         for (net, cache, grads) in [
@@ -305,19 +312,29 @@ impl Sac {
             .into_iter()
             .enumerate()
         {
-            let is_min = |r: usize| if k == 0 { q1_pi[r] <= q2_pi[r] } else { q1_pi[r] > q2_pi[r] };
+            let is_min = |r: usize| {
+                if k == 0 {
+                    q1_pi[r] <= q2_pi[r]
+                } else {
+                    q1_pi[r] > q2_pi[r]
+                }
+            };
             let d_out = Array2::from_shape_fn((n, 1), |(r, _)| f32::from(u8::from(is_min(r))));
             net.backward(cache, d_out.view(), None, true);
             dq_da += &cache.input_grad().column(d);
         }
         let mut d_head = Array2::<f32>::zeros((n, 2));
-        for r in 0..n {
-            let (dm, ds) = squash_grad(&samples[r], w.eps[r], alpha, dq_da[r]);
+        for (r, s) in samples.iter().enumerate() {
+            let (dm, ds) = squash_grad(s, w.eps[r], alpha, dq_da[r]);
             d_head[[r, 0]] = dm / n as f32;
             d_head[[r, 1]] = ds / n as f32;
         }
-        nets.policy
-            .backward(&mut w.policy, d_head.view(), Some(&mut w.policy_grads), false);
+        nets.policy.backward(
+            &mut w.policy,
+            d_head.view(),
+            Some(&mut w.policy_grads),
+            false,
+        );
 
         // Temperature: d/dlog_alpha of -log_alpha (log pi + H_target), averaged.
         let d_log_alpha = match self.config.temperature {
@@ -348,13 +365,28 @@ impl Sac {
         let log_pi = Array1::from_iter(s.iter().map(|s| s.log_prob));
         let q1 = q_forward(&self.nets.q1, b.obs.view(), &a_pi, &mut c);
         let q2 = q_forward(&self.nets.q2, b.obs.view(), &a_pi, &mut c);
-        let q_min = ndarray::Zip::from(&q1).and(&q2).map_collect(|&a, &b| a.min(b));
-        let v = self.nets.v.forward(b.obs.view(), &mut c).column(0).to_owned();
+        let q_min = ndarray::Zip::from(&q1)
+            .and(&q2)
+            .map_collect(|&a, &b| a.min(b));
+        let v = self
+            .nets
+            .v
+            .forward(b.obs.view(), &mut c)
+            .column(0)
+            .to_owned();
         let j_v = (&v - &(&q_min - &(&log_pi * alpha))).mapv(|x| x * x).sum() / n;
-        let v_next = self.nets.v_target.forward(b.next_obs.view(), &mut c).column(0).to_owned();
+        let v_next = self
+            .nets
+            .v_target
+            .forward(b.next_obs.view(), &mut c)
+            .column(0)
+            .to_owned();
         let q_hat = &b.reward + &((1.0 - &b.done) * &v_next * self.config.gamma);
         let j_q = |net: &Mlp, c: &mut MlpCache| {
-            (&q_forward(net, b.obs.view(), &b.action, c) - &q_hat).mapv(|x| x * x).sum() / n
+            (&q_forward(net, b.obs.view(), &b.action, c) - &q_hat)
+                .mapv(|x| x * x)
+                .sum()
+                / n
         };
         let (j_q1, j_q2) = (j_q(&self.nets.q1, &mut c), j_q(&self.nets.q2, &mut c));
         let j_pi = (&log_pi * alpha - &q_min).sum() / n;
@@ -373,7 +405,12 @@ impl Sac {
     }
 }
 
-fn q_forward(q: &Mlp, obs: ArrayView2<f32>, action: &Array1<f32>, cache: &mut MlpCache) -> Array1<f32> {
+fn q_forward(
+    q: &Mlp,
+    obs: ArrayView2<f32>,
+    action: &Array1<f32>,
+    cache: &mut MlpCache,
+) -> Array1<f32> {
     critic_input(cache.input_mut(q.spec(), obs.nrows()), obs, action.view());
     q.forward_prepared(cache);
     cache.output().column(0).to_owned()
@@ -400,7 +437,11 @@ impl Agent for Sac {
     }
 
     fn greedy_batch(&self, obs: ArrayView2<f32>, cache: &mut MlpCache) -> Array1<f32> {
-        self.nets.policy.forward(obs, cache).column(0).mapv(f32::tanh)
+        self.nets
+            .policy
+            .forward(obs, cache)
+            .column(0)
+            .mapv(f32::tanh)
     }
 
     fn sample_actions(&mut self, obs: &[f32], w: usize) -> Vec<f32> {
@@ -430,8 +471,10 @@ impl Agent for Sac {
         self.policy_opt.step_mlp(&mut n.policy, &w.policy_grads);
         if let Temperature::Auto { .. } = self.config.temperature {
             let mut p = [self.log_alpha];
-            self.alpha_opt
-                .step(std::iter::once(&mut p[..]), std::iter::once(&[d_log_alpha][..]));
+            self.alpha_opt.step(
+                std::iter::once(&mut p[..]),
+                std::iter::once(&[d_log_alpha][..]),
+            );
             self.log_alpha = p[0];
         }
         // V' <- tau V + (1 - tau) V'.
@@ -530,13 +573,20 @@ mod tests {
 
     #[test]
     fn log_prob_matches_the_change_of_variables_formula() {
-        for (m, ls, e) in [(0.3_f32, -0.5_f32, 0.7_f32), (-2.0, 0.5, 1.5), (1.0, -1.0, -0.8)] {
+        for (m, ls, e) in [
+            (0.3_f32, -0.5_f32, 0.7_f32),
+            (-2.0, 0.5, 1.5),
+            (1.0, -1.0, -0.8),
+        ] {
             let s = squash(m, ls, e);
             let std = ls.exp();
             let u = m + std * e;
             let gauss = -0.5 * e * e - ls - 0.5 * std::f32::consts::TAU.ln();
             let naive = gauss - (1.0 - u.tanh().powi(2) + 1e-12).ln();
-            assert!((s.log_prob - naive).abs() < 2e-3 * naive.abs().max(1.0), "{s:?} vs {naive}");
+            assert!(
+                (s.log_prob - naive).abs() < 2e-3 * naive.abs().max(1.0),
+                "{s:?} vs {naive}"
+            );
         }
         // Stays finite where the naive form would take log(0).
         assert!(squash(30.0, 0.0, 0.0).log_prob.is_finite());
@@ -551,7 +601,11 @@ mod tests {
             let s = squash(m, ls, e);
             alpha * s.log_prob - q(s.action)
         };
-        for (m, ls, e) in [(0.3_f32, -0.5_f32, 0.7_f32), (-1.0, 0.2, -1.1), (0.1, -1.5, 0.3)] {
+        for (m, ls, e) in [
+            (0.3_f32, -0.5_f32, 0.7_f32),
+            (-1.0, 0.2, -1.1),
+            (0.1, -1.5, 0.3),
+        ] {
             let s = squash(m, ls, e);
             let (dm, ds) = squash_grad(&s, e, alpha, dq(s.action));
             let h = 1e-3;
@@ -597,7 +651,10 @@ mod tests {
                 };
                 let fd = (eval(orig + h) - eval(orig - h)) / (2.0 * h);
                 let an = grads.layers[layer].w.as_slice().unwrap()[k];
-                assert!(tol(fd, an), "{name} layer {layer} w[{k}]: fd {fd} analytic {an}");
+                assert!(
+                    tol(fd, an),
+                    "{name} layer {layer} w[{k}]: fd {fd} analytic {an}"
+                );
             }
         }
     }
@@ -640,7 +697,9 @@ mod tests {
         assert_ne!(a.nets, run(5).nets);
         let bytes = a.checkpoint().to_bytes().unwrap();
         let mut fresh = Sac::new(a.config.clone(), 3, 77).unwrap();
-        fresh.restore(&TensorStore::from_bytes(&bytes).unwrap()).unwrap();
+        fresh
+            .restore(&TensorStore::from_bytes(&bytes).unwrap())
+            .unwrap();
         assert_eq!(fresh.nets, a.nets);
         assert_eq!(fresh.log_alpha, a.log_alpha);
         assert_eq!(fresh.v_opt, a.v_opt);

@@ -29,7 +29,7 @@ enum Command {
     },
     /// Run one episode with a fixed policy and write its trajectory to Parquet.
     Simulate(simulate::SimulateArgs),
-    /// Micro-benchmarks: median and p99 per measurement (topics: env).
+    /// Micro-benchmarks: median and p99 per measurement (topics: env, nn).
     Bench {
         /// What to measure.
         topic: String,

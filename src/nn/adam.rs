@@ -111,7 +111,13 @@ fn adam_tensor(c: Coefficients, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn adam_tensor_avx2(c: Coefficients, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+unsafe fn adam_tensor_avx2(
+    c: Coefficients,
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
     adam_tensor_generic(c, p, g, m, v);
 }
 
@@ -143,7 +149,7 @@ mod tests {
     fn first_step_moves_each_parameter_by_the_learning_rate() {
         // With bias correction, step 1 is lr * g / (|g| + eps): a sign step of size lr.
         let mut adam = Adam::new(AdamConfig::with_lr(0.1), &[3]);
-        let mut p = vec![1.0_f32, 1.0, 1.0];
+        let mut p = [1.0_f32, 1.0, 1.0];
         let g = [2.0_f32, -0.5, 0.0];
         adam.step(std::iter::once(&mut p[..]), std::iter::once(&g[..]));
         assert!((p[0] - 0.9).abs() < 1e-6);
@@ -155,7 +161,7 @@ mod tests {
     #[test]
     fn adam_minimises_a_quadratic() {
         let mut adam = Adam::new(AdamConfig::with_lr(0.05), &[2]);
-        let mut p = vec![3.0_f32, -2.0];
+        let mut p = [3.0_f32, -2.0];
         for _ in 0..2000 {
             let g: Vec<f32> = p.iter().map(|x| 2.0 * (x - 0.5)).collect();
             adam.step(std::iter::once(&mut p[..]), std::iter::once(&g[..]));

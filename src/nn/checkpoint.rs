@@ -77,11 +77,22 @@ impl TensorStore {
     pub fn load_mlp(&self, prefix: &str, net: &mut Mlp) -> Result<(), String> {
         for (i, layer) in net.layers.iter_mut().enumerate() {
             let w = self.get(&format!("{prefix}.l{i}.w"), layer.w.shape())?;
-            layer.w.as_slice_mut().expect("standard layout").copy_from_slice(w);
+            layer
+                .w
+                .as_slice_mut()
+                .expect("standard layout")
+                .copy_from_slice(w);
             let b = self.get(&format!("{prefix}.l{i}.b"), layer.b.shape())?;
-            layer.b.as_slice_mut().expect("standard layout").copy_from_slice(b);
+            layer
+                .b
+                .as_slice_mut()
+                .expect("standard layout")
+                .copy_from_slice(b);
         }
-        if self.tensors.contains_key(&format!("{prefix}.l{}.w", net.layers.len())) {
+        if self
+            .tensors
+            .contains_key(&format!("{prefix}.l{}.w", net.layers.len()))
+        {
             return Err(format!("`{prefix}` has more layers than the network"));
         }
         Ok(())

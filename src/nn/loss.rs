@@ -39,7 +39,11 @@ mod tests {
             yp[[r, c]] -= 2.0 * h;
             let down = mse(yp.view(), t.view()).0;
             let fd = (up - down) / (2.0 * h);
-            assert!((fd - g[[r, c]]).abs() < 1e-3, "[{r},{c}] {fd} vs {}", g[[r, c]]);
+            assert!(
+                (fd - g[[r, c]]).abs() < 1e-3,
+                "[{r},{c}] {fd} vs {}",
+                g[[r, c]]
+            );
         }
     }
 }

@@ -413,7 +413,10 @@ mod tests {
                 let down = loss_of(&p, &x, &target);
                 let fd = (up - down) / (2.0 * h as f64);
                 let an = grads.layers[l].w.as_slice().unwrap()[k] as f64;
-                assert!(tol(fd, an), "{act:?} layer {l} w[{k}]: fd {fd} analytic {an}");
+                assert!(
+                    tol(fd, an),
+                    "{act:?} layer {l} w[{k}]: fd {fd} analytic {an}"
+                );
             }
             let mut p = m.clone();
             let orig = p.layers[l].b[0];
@@ -433,7 +436,10 @@ mod tests {
             let down = loss_of(&m, &xp, &target);
             let fd = (up - down) / (2.0 * h as f64);
             let an = cache.input_grad()[[r, c]] as f64;
-            assert!(tol(fd, an), "{act:?} input [{r},{c}]: fd {fd} analytic {an}");
+            assert!(
+                tol(fd, an),
+                "{act:?} input [{r},{c}]: fd {fd} analytic {an}"
+            );
         }
     }
 

@@ -23,6 +23,25 @@ pub mod mlp;
 pub use adam::{soft_update, Adam, AdamConfig};
 pub use mlp::{Activation, Dense, Mlp, MlpCache, MlpGrads, MlpSpec};
 
+/// One supervised step: forward `x`, MSE to `target`, backward, Adam. Behaviour cloning of the
+/// additional actor (MSE to the recorded actions) is this on a tanh-head [`Mlp`] of any size.
+/// Returns the loss before the step.
+pub fn supervised_step(
+    net: &mut Mlp,
+    opt: &mut Adam,
+    x: ndarray::ArrayView2<f32>,
+    target: ndarray::ArrayView2<f32>,
+    cache: &mut MlpCache,
+    grads: &mut MlpGrads,
+) -> f32 {
+    let _ftz = FlushToZero::new();
+    let y = net.forward(x, cache);
+    let (loss, d_out) = loss::mse(y, target);
+    net.backward(cache, d_out.view(), Some(grads), false);
+    opt.step_mlp(net, grads);
+    loss
+}
+
 /// While alive, the current thread flushes denormal f32 results and inputs to zero (MXCSR FTZ and
 /// DAZ on x86_64; a no-op elsewhere). Restores the previous mode on drop, so it can wrap any
 /// update without leaking the mode into the caller's code.
@@ -81,6 +100,43 @@ pub enum NnError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn supervised_steps_clone_a_target_policy() {
+        use rand_chacha::ChaCha8Rng;
+        use rand_core::SeedableRng;
+        let spec = MlpSpec {
+            input: 1,
+            hidden: vec![32, 32],
+            output: 1,
+            output_activation: Activation::Tanh,
+        };
+        let mut net = Mlp::new(spec, &mut ChaCha8Rng::seed_from_u64(1));
+        let mut opt = Adam::for_mlp(AdamConfig::with_lr(5e-3), &net);
+        let (mut cache, mut grads) = (MlpCache::new(), net.zero_grads());
+        let x = ndarray::Array2::from_shape_fn((64, 1), |(r, _)| r as f32 / 32.0 - 1.0);
+        let target = x.mapv(|v| (-2.0 * v).clamp(-0.9, 0.9));
+        let first = supervised_step(
+            &mut net,
+            &mut opt,
+            x.view(),
+            target.view(),
+            &mut cache,
+            &mut grads,
+        );
+        let mut last = first;
+        for _ in 0..500 {
+            last = supervised_step(
+                &mut net,
+                &mut opt,
+                x.view(),
+                target.view(),
+                &mut cache,
+                &mut grads,
+            );
+        }
+        assert!(last < 0.01 * first && last < 2e-3, "{first} -> {last}");
+    }
 
     #[test]
     fn flush_to_zero_flushes_and_restores() {
