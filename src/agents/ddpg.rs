@@ -10,7 +10,9 @@ use rand_core::SeedableRng;
 
 use super::noise::{Noise, NoiseConfig};
 use super::replay::{Experience, Minibatch, ReplayBuffer};
-use super::{check_common, critic_input, spec, Agent, UpdateStats, PAPER_HIDDEN};
+use super::{
+    check_common, check_header, critic_input, put_header, spec, Agent, UpdateStats, PAPER_HIDDEN,
+};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::loss::mse;
 use crate::nn::{soft_update, Activation, Adam, AdamConfig, FlushToZero, Mlp, MlpCache, MlpGrads};
@@ -313,27 +315,12 @@ impl Agent for Ddpg {
         s.put_mlp("critic_target", &self.nets.critic_target);
         s.put_adam("actor", &self.actor_opt);
         s.put_adam("critic", &self.critic_opt);
-        let c = &self.config;
-        for (k, v) in [
-            ("format", "ssa-drl-agent-1".to_string()),
-            ("algorithm", "ddpg".into()),
-            ("obs_dim", self.obs_dim.to_string()),
-            ("hidden", format!("{:?}", c.hidden)),
-            ("actor_lr", c.actor_lr.to_string()),
-            ("critic_lr", c.critic_lr.to_string()),
-            ("gamma", c.gamma.to_string()),
-            ("tau", c.tau.to_string()),
-            ("noise", format!("{:?}", c.noise)),
-        ] {
-            s.metadata.insert(k.into(), v);
-        }
+        put_header(&mut s, "ddpg", self.obs_dim, &self.config);
         s
     }
 
     fn restore(&mut self, s: &TensorStore) -> Result<(), String> {
-        if s.meta("algorithm")? != "ddpg" {
-            return Err(format!("checkpoint is {}, not ddpg", s.meta("algorithm")?));
-        }
+        check_header(s, "ddpg", self.obs_dim)?;
         let mut nets = self.nets.clone();
         let (mut a, mut c) = (self.actor_opt.clone(), self.critic_opt.clone());
         s.load_mlp("actor", &mut nets.actor)?;
@@ -425,13 +412,7 @@ mod tests {
             let mut a = Ddpg::new(small(), 3, seed).unwrap();
             let b = random_batch(40, 3, 9);
             for r in 0..40 {
-                a.remember(&Experience {
-                    obs: b.obs.row(r).to_vec(),
-                    action: b.action[r],
-                    reward: b.reward[r],
-                    next_obs: b.next_obs.row(r).to_vec(),
-                    done: r % 10 == 0,
-                });
+                a.remember(&b.experience(r));
             }
             for _ in 0..20 {
                 a.update();
@@ -447,13 +428,7 @@ mod tests {
         let mut a = Ddpg::new(small(), 3, 1).unwrap();
         let b = random_batch(8, 3, 4);
         for r in 0..8 {
-            a.remember(&Experience {
-                obs: b.obs.row(r).to_vec(),
-                action: b.action[r],
-                reward: b.reward[r],
-                next_obs: b.next_obs.row(r).to_vec(),
-                done: false,
-            });
+            a.remember(&b.experience(r));
         }
         a.update();
         let dir = std::env::temp_dir().join(format!("ssa-drl-ddpg-ckpt-{}", std::process::id()));

@@ -120,3 +120,36 @@ pub(crate) fn critic_input(
     dst.slice_mut(ndarray::s![.., ..d]).assign(&obs);
     dst.column_mut(d).assign(&action);
 }
+
+/// Checkpoint header: `format`, `algorithm`, `obs_dim` and the hyperparameters (`config`, as
+/// Rust `Debug` text, for humans).
+pub(crate) fn put_header(
+    s: &mut TensorStore,
+    algorithm: &str,
+    obs_dim: usize,
+    config: &impl std::fmt::Debug,
+) {
+    for (k, v) in [
+        ("format", "ssa-drl-agent-1".to_string()),
+        ("algorithm", algorithm.to_string()),
+        ("obs_dim", obs_dim.to_string()),
+        ("config", format!("{config:?}")),
+    ] {
+        s.metadata.insert(k.into(), v);
+    }
+}
+
+/// Checks that a checkpoint holds `algorithm` with `obs_dim` observations.
+pub(crate) fn check_header(s: &TensorStore, algorithm: &str, obs_dim: usize) -> Result<(), String> {
+    let found = s.meta("algorithm")?;
+    if found != algorithm {
+        return Err(format!("checkpoint is {found}, not {algorithm}"));
+    }
+    if s.meta("obs_dim")? != obs_dim.to_string() {
+        return Err(format!(
+            "checkpoint observes {} values, the agent {obs_dim}",
+            s.meta("obs_dim")?
+        ));
+    }
+    Ok(())
+}

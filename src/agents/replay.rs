@@ -43,6 +43,17 @@ impl Minibatch {
     pub fn is_empty(&self) -> bool {
         self.action.is_empty()
     }
+
+    /// Row `r` as a transition.
+    pub fn experience(&self, r: usize) -> Experience {
+        Experience {
+            obs: self.obs.row(r).to_vec(),
+            action: self.action[r],
+            reward: self.reward[r],
+            next_obs: self.next_obs.row(r).to_vec(),
+            done: self.done[r] > 0.5,
+        }
+    }
 }
 
 /// FIFO ring of transitions in flat storage.

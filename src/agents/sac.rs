@@ -23,7 +23,9 @@ use rand_core::SeedableRng;
 
 use super::noise::standard_normal;
 use super::replay::{Experience, Minibatch, ReplayBuffer};
-use super::{check_common, critic_input, spec, Agent, UpdateStats, PAPER_HIDDEN};
+use super::{
+    check_common, check_header, critic_input, put_header, spec, Agent, UpdateStats, PAPER_HIDDEN,
+};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::loss::mse;
 use crate::nn::{soft_update, Activation, Adam, AdamConfig, FlushToZero, Mlp, MlpCache, MlpGrads};
@@ -504,28 +506,12 @@ impl Agent for Sac {
             s.put_adam(name, opt);
         }
         s.put("log_alpha".into(), vec![1], &[self.log_alpha]);
-        let c = &self.config;
-        for (k, v) in [
-            ("format", "ssa-drl-agent-1".to_string()),
-            ("algorithm", "sac".into()),
-            ("obs_dim", self.obs_dim.to_string()),
-            ("hidden", format!("{:?}", c.hidden)),
-            ("policy_lr", c.policy_lr.to_string()),
-            ("value_lr", c.value_lr.to_string()),
-            ("q_lr", c.q_lr.to_string()),
-            ("gamma", c.gamma.to_string()),
-            ("tau", c.tau.to_string()),
-            ("temperature", format!("{:?}", c.temperature)),
-        ] {
-            s.metadata.insert(k.into(), v);
-        }
+        put_header(&mut s, "sac", self.obs_dim, &self.config);
         s
     }
 
     fn restore(&mut self, s: &TensorStore) -> Result<(), String> {
-        if s.meta("algorithm")? != "sac" {
-            return Err(format!("checkpoint is {}, not sac", s.meta("algorithm")?));
-        }
+        check_header(s, "sac", self.obs_dim)?;
         let mut t = self.clone();
         s.load_mlp("policy", &mut t.nets.policy)?;
         s.load_mlp("q1", &mut t.nets.q1)?;
@@ -677,13 +663,7 @@ mod tests {
             .unwrap();
             let (b, _) = random_batch(30, 3, 9);
             for r in 0..30 {
-                a.remember(&Experience {
-                    obs: b.obs.row(r).to_vec(),
-                    action: b.action[r],
-                    reward: b.reward[r],
-                    next_obs: b.next_obs.row(r).to_vec(),
-                    done: r % 7 == 0,
-                });
+                a.remember(&b.experience(r));
             }
             for _ in 0..15 {
                 a.update();

@@ -116,25 +116,18 @@ mod tests {
         let (mut cache, mut grads) = (MlpCache::new(), net.zero_grads());
         let x = ndarray::Array2::from_shape_fn((64, 1), |(r, _)| r as f32 / 32.0 - 1.0);
         let target = x.mapv(|v| (-2.0 * v).clamp(-0.9, 0.9));
-        let first = supervised_step(
-            &mut net,
-            &mut opt,
-            x.view(),
-            target.view(),
-            &mut cache,
-            &mut grads,
-        );
-        let mut last = first;
-        for _ in 0..500 {
-            last = supervised_step(
+        let mut step = || {
+            supervised_step(
                 &mut net,
                 &mut opt,
                 x.view(),
                 target.view(),
                 &mut cache,
                 &mut grads,
-            );
-        }
+            )
+        };
+        let first = step();
+        let last = (0..500).map(|_| step()).last().unwrap();
         assert!(last < 0.01 * first && last < 2e-3, "{first} -> {last}");
     }
 
