@@ -9,18 +9,21 @@
 //! schedule feasibility), [`policy`] fixed driving policies, [`results`] and [`trajectory`] the
 //! Parquet outputs, [`bench`] the user-facing benchmarks. See ARCHITECTURE.md for the map.
 
+pub mod agents;
 pub mod bench;
 pub mod env;
 pub mod episode;
 pub mod imitation;
 pub mod line;
 pub mod optimal;
+pub mod nn;
 pub mod pipeline;
 pub mod policy;
 pub mod reference;
 pub mod results;
 pub mod reward;
 pub mod search;
+pub mod training;
 pub mod trajectory;
 pub mod units;
 pub mod vehicle;

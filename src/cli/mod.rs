@@ -38,7 +38,7 @@ enum Command {
     Run(run::RunArgs),
     /// Dry run: each cell of a pipeline with whether and why it would run.
     Plan(plan::PlanArgs),
-    /// Micro-benchmarks: median and p99 per measurement (topics: env, optimal).
+    /// Micro-benchmarks: median and p99 per measurement (topics: env, optimal, nn).
     Bench {
         /// What to measure.
         topic: String,
