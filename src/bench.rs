@@ -74,12 +74,13 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// The benchmark topics.
-pub const TOPICS: &[&str] = &["env"];
+pub const TOPICS: &[&str] = &["env", "shield"];
 
 /// Runs one topic and returns its measurements, or `None` for an unknown topic.
 pub fn run_topic(topic: &str) -> Option<Vec<Measurement>> {
     match topic {
         "env" => Some(env_topic()),
+        "shield" => Some(shield_topic()),
         _ => None,
     }
 }
@@ -130,6 +131,74 @@ fn env_topic() -> Vec<Measurement> {
             )
         })
         .collect()
+}
+
+/// States a shielded run with random actions visits on `section` (the shield's working set).
+pub fn shielded_states(shield: &crate::shield::Shield, seed: u64) -> Vec<crate::shield::ShieldState> {
+    let n = shield.env().n_steps() as usize;
+    let actions = action_stream(seed, n);
+    let mut s = shield.initial_state();
+    let mut states = Vec::with_capacity(n);
+    for &a in &actions {
+        if s.env.done {
+            break;
+        }
+        states.push(s);
+        s = shield
+            .decide(&s, a)
+            .expect("the default shield is never stuck inside W")
+            .checked
+            .next;
+    }
+    states
+}
+
+/// Topic `shield`: one action's check, `A'` over the 21-level grid, and `lambda_S`, on the
+/// states of shielded random runs.
+fn shield_topic() -> Vec<Measurement> {
+    use crate::shield::{Shield, ShieldConfig};
+    let line = Line::shipped();
+    let mut out = Vec::new();
+    for id in ["up-1", "up-3"] {
+        let section = line.section(id).expect("shipped section");
+        let env = TrainEnv::new(section, line.vehicle(), &EnvConfig::default())
+            .expect("default config is valid");
+        let shield = Shield::new(&env, &ShieldConfig::default()).expect("default shield");
+        let states = shielded_states(&shield, 11);
+        let actions = action_stream(13, 4096);
+        let mut i = 0usize;
+        out.push(measure_ns(
+            &format!("shield check of one action ({id})"),
+            2000,
+            1000,
+            || {
+                let s = &states[i % states.len()];
+                black_box(shield.is_safe(black_box(s), actions[i & 4095]));
+                i += 1;
+            },
+        ));
+        out.push(measure_ns(
+            &format!("shield A' over 21 levels ({id})"),
+            500,
+            200,
+            || {
+                let s = &states[i % states.len()];
+                black_box(shield.safe_actions(black_box(s)));
+                i += 1;
+            },
+        ));
+        out.push(measure_ns(
+            &format!("shield lambda_S, random actions ({id})"),
+            500,
+            200,
+            || {
+                let s = &states[i % states.len()];
+                black_box(shield.decide(black_box(s), actions[i & 4095]).ok());
+                i += 1;
+            },
+        ));
+    }
+    out
 }
 
 #[cfg(test)]

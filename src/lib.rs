@@ -17,6 +17,7 @@ pub mod policy;
 pub mod reference;
 pub mod results;
 pub mod reward;
+pub mod shield;
 pub mod trajectory;
 pub mod units;
 pub mod vehicle;

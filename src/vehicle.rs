@@ -234,6 +234,29 @@ impl Vehicle {
         self.electric_braking_kn(v_mps.max(blend_from))
     }
 
+    /// Lowest maximum braking force (kN) over all speeds in `[0, v_max_mps]`, computed from the
+    /// curve's pieces (held below the blend speed, constant, then linear in km/h), so the value is
+    /// exact rather than sampled. The shield's envelope uses it as the braking capability the
+    /// train can always count on below `v_max_mps` (the curve jumps up above 100 km/h and falls
+    /// again towards the line speed, so neither end of the range is the minimum in general).
+    pub fn min_braking_kn(&self, v_max_mps: f64) -> f64 {
+        let r = &self.raw;
+        let v_max = mps_to_kmh(v_max_mps.max(0.0));
+        // Held piece: the electric value at the blend speed, for every speed up to it.
+        let mut lowest = r.braking_linear_kn_per_kmh * r.braking_linear_until_kmh;
+        if v_max > r.braking_linear_until_kmh {
+            lowest = lowest.min(r.braking_constant_kn);
+        }
+        if v_max > r.braking_constant_until_kmh {
+            // Linear piece on (constant_until, v_max]: its minimum is at one of the ends.
+            let [c1, c0] = r.braking_high_speed_kn;
+            lowest = lowest
+                .min(c1 * r.braking_constant_until_kmh + c0)
+                .min(c1 * v_max + c0);
+        }
+        lowest
+    }
+
     /// Davis running resistance as a deceleration (m/s^2, positive): (a + b v + c v^2) / 1000
     /// with v in km/h, the coefficients being N per tonne.
     #[inline]

@@ -2,6 +2,7 @@
 //! with the library's messages (file, key, problem) and a non-zero exit.
 
 mod line;
+mod shield;
 mod simulate;
 
 use std::path::PathBuf;
@@ -29,7 +30,12 @@ enum Command {
     },
     /// Run one episode with a fixed policy and write its trajectory to Parquet.
     Simulate(simulate::SimulateArgs),
-    /// Micro-benchmarks: median and p99 per measurement (topics: env).
+    /// The post-posed shield: adversarial audit of its guarantee.
+    Shield {
+        #[command(subcommand)]
+        command: shield::ShieldCommand,
+    },
+    /// Micro-benchmarks: median and p99 per measurement (topics: env, shield).
     Bench {
         /// What to measure.
         topic: String,
@@ -68,6 +74,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         Command::Line { command } => line::run(command),
         Command::Simulate(args) => simulate::run(args),
+        Command::Shield { command } => shield::run(command),
         Command::Bench { topic } => bench(&topic),
     }
 }
