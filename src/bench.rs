@@ -134,7 +134,10 @@ fn env_topic() -> Vec<Measurement> {
 }
 
 /// States a shielded run with random actions visits on `section` (the shield's working set).
-pub fn shielded_states(shield: &crate::shield::Shield, seed: u64) -> Vec<crate::shield::ShieldState> {
+pub fn shielded_states(
+    shield: &crate::shield::Shield,
+    seed: u64,
+) -> Vec<crate::shield::ShieldState> {
     let n = shield.env().n_steps() as usize;
     let actions = action_stream(seed, n);
     let mut s = shield.initial_state();

@@ -101,7 +101,11 @@ fn reduced_audit_finds_no_violation_on_any_section() {
         };
         let a = audit_section(shield, section, &config).unwrap();
         assert_eq!(a.violations(), 0, "{a:?}");
-        assert!(a.interventions > 0, "constant +1 must be corrected on {}", section.id);
+        assert!(
+            a.interventions > 0,
+            "constant +1 must be corrected on {}",
+            section.id
+        );
         total.add(&a);
     }
     assert!(total.steps >= 16 * 3_000);
@@ -125,11 +129,17 @@ fn safe_actions_are_never_empty_on_a_fine_grid_inside_w() {
                     let mut s = shield.initial_state();
                     s.env.step = k;
                     s.env.loc_m = env.step_span(k).0;
-                    s.env.vel_mps = top * f64::from(i) / 200.0;
+                    s.env.vel_mps = top * (f64::from(i) / 200.0);
                     s.q = q;
                     assert!(shield.in_winning_region(&s));
                     let safe = shield.safe_actions(&s);
-                    assert!(!safe.is_empty(), "{} step {k} q{} v {}", env.section_id(), q.0, s.env.vel_mps);
+                    assert!(
+                        !safe.is_empty(),
+                        "{} step {k} q{} v {}",
+                        env.section_id(),
+                        q.0,
+                        s.env.vel_mps
+                    );
                     // The witness W was computed with is among them (the construction's proof).
                     let w = shield.envelope().witness(k, q).unwrap();
                     assert!(safe.contains(&shield.grid()[w]));
@@ -137,7 +147,7 @@ fn safe_actions_are_never_empty_on_a_fine_grid_inside_w() {
                 }
             }
         }
-        assert!(checked > 50_000);
+        assert!(checked >= env.n_steps() as usize * 3 * 201, "{checked}");
     }
 }
 
@@ -166,18 +176,32 @@ fn the_envelope_follows_the_braking_curve_before_a_limit_drop() {
     let (line, shields) = shields();
     // up-1: 120 km/h from 240 m, 80 km/h from 1025 m.
     let section = line.section("up-1").unwrap();
-    let i = line.sections().iter().position(|s| s.id == section.id).unwrap();
+    let i = line
+        .sections()
+        .iter()
+        .position(|s| s.id == section.id)
+        .unwrap();
     let shield = &shields[i];
     let env = shield.env();
     let q = shield.monitor().initial();
     let at = |x: f64| {
-        let k = (0..env.n_steps()).find(|&k| env.step_span(k).0 >= x).unwrap();
+        let k = (0..env.n_steps())
+            .rfind(|&k| env.step_span(k).0 <= x)
+            .unwrap();
         shield.envelope().threshold_mps(k, q)
     };
     let limit_80 = 80.0 / 3.6;
     let limit_120 = 120.0 / 3.6;
-    assert!(at(600.0) > limit_120 - 0.01, "cruise at the limit: {}", at(600.0));
-    assert!(at(1000.0) < limit_120 - 1.0, "braking towards 80 km/h: {}", at(1000.0));
+    assert!(
+        at(600.0) > limit_120 - 0.01,
+        "cruise at the limit: {}",
+        at(600.0)
+    );
+    assert!(
+        at(1000.0) < limit_120 - 1.0,
+        "braking towards 80 km/h: {}",
+        at(1000.0)
+    );
     assert!(at(1000.0) > limit_80, "{}", at(1000.0));
     assert!(at(1460.0) < 5.0, "stopping: {}", at(1460.0));
 }

@@ -43,7 +43,10 @@ pub fn run(command: ShieldCommand) -> anyhow::Result<ExitCode> {
 
 fn audit(args: AuditArgs) -> anyhow::Result<ExitCode> {
     if !(args.grid_cell.is_finite() && args.grid_cell > 0.0) {
-        anyhow::bail!("--grid-cell {} must be a positive speed (m/s)", args.grid_cell);
+        anyhow::bail!(
+            "--grid-cell {} must be a positive speed (m/s)",
+            args.grid_cell
+        );
     }
     let line = args.line.load()?;
     let sections = line.sections();
@@ -55,7 +58,15 @@ fn audit(args: AuditArgs) -> anyhow::Result<ExitCode> {
     };
     println!(
         "{:<8} {:>9} {:>11} {:>13} {:>9} {:>7} {:>8} {:>10} {:>8}",
-        "section", "episodes", "steps", "interventions", "overspeed", "breach", "monitor", "starts", "other"
+        "section",
+        "episodes",
+        "steps",
+        "interventions",
+        "overspeed",
+        "breach",
+        "monitor",
+        "starts",
+        "other"
     );
     for section in sections {
         let env = TrainEnv::new(section, line.vehicle(), &EnvConfig::default())?;
@@ -89,7 +100,8 @@ fn audit(args: AuditArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn print_row(a: &SectionAudit) {
-    let other = a.outside_w + a.no_safe_action + a.not_stopped + a.empty_start_sets + a.grid_cells_outside;
+    let other =
+        a.outside_w + a.no_safe_action + a.not_stopped + a.empty_start_sets + a.grid_cells_outside;
     println!(
         "{:<8} {:>9} {:>11} {:>13} {:>9} {:>7} {:>8} {:>10} {:>8}",
         a.section,

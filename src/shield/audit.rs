@@ -229,7 +229,8 @@ fn check_start_states(shield: &Shield, m: u32, out: &mut SectionAudit) {
                 continue;
             }
             for i in 0..=m {
-                let v = top * f64::from(i) / f64::from(m.max(1));
+                // i / m <= 1 first, so v never rounds above S_k(q).
+                let v = top * (f64::from(i) / f64::from(m.max(1)));
                 let s = ShieldState {
                     env: EnvState {
                         step: k,

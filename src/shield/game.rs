@@ -100,14 +100,18 @@ impl GridGame {
     pub fn cells_outside(&self, envelope: &Envelope, k: u32, q: MonitorState) -> usize {
         (0..self.n_cells)
             .filter(|&c| {
-                self.is_winning(k, q, c) && (c + 1) as f64 * self.cell_mps > envelope.threshold_mps(k, q) + 2.0 * MARGIN_MPS
+                self.is_winning(k, q, c)
+                    && (c + 1) as f64 * self.cell_mps
+                        > envelope.threshold_mps(k, q) + 2.0 * MARGIN_MPS
             })
             .count()
     }
 
     /// Winning cells at `(k, q)`.
     pub fn winning_cells(&self, k: u32, q: MonitorState) -> usize {
-        (0..self.n_cells).filter(|&c| self.is_winning(k, q, c)).count()
+        (0..self.n_cells)
+            .filter(|&c| self.is_winning(k, q, c))
+            .count()
     }
 }
 

@@ -644,10 +644,7 @@ impl Parser<'_> {
                     Err(LtlError::at(
                         self.text,
                         tok.pos,
-                        format!(
-                            "unknown proposition `{name}` (known: {})",
-                            known.join(", ")
-                        ),
+                        format!("unknown proposition `{name}` (known: {})", known.join(", ")),
                     ))
                 }
             },
@@ -665,7 +662,11 @@ impl Parser<'_> {
                     Some(other) => Err(LtlError::at(
                         self.text,
                         other.pos,
-                        format!("expected `)` to close the `(` at column {}, found `{}`", tok.pos + 1, other.kind),
+                        format!(
+                            "expected `)` to close the `(` at column {}, found `{}`",
+                            tok.pos + 1,
+                            other.kind
+                        ),
                     )),
                     None => Err(LtlError::at(
                         self.text,
@@ -730,7 +731,11 @@ mod tests {
     #[test]
     fn errors_carry_the_column() {
         let cases = [
-            ("G(within_limit) & G(speeding)", 21, "unknown proposition `speeding`"),
+            (
+                "G(within_limit) & G(speeding)",
+                21,
+                "unknown proposition `speeding`",
+            ),
             ("G(within_limit", 15, "missing `)`"),
             ("G(within_limit) &", 18, "ends where an operand"),
             ("F stopped", 1, "outside the safety fragment"),

@@ -97,7 +97,9 @@ pub struct ShieldState {
 pub enum Verdict {
     Safe,
     /// The step itself violates clause `clause` of the spec.
-    Violates { clause: usize },
+    Violates {
+        clause: usize,
+    },
     /// The step overspeeds and the spec has no clause that says so (the static limit is enforced
     /// regardless of the spec).
     Overspeed,
@@ -201,10 +203,9 @@ impl Shield {
         let monitor = Monitor::compile(&spec)?;
         let grid = action_grid(config.action_levels);
         let envelope = Envelope::compute(env, &monitor, &grid);
-        let limit_clause = spec
-            .clauses()
-            .iter()
-            .position(|c| c.formula.mentions(Prop::WithinLimit) || c.formula.mentions(Prop::Overspeed));
+        let limit_clause = spec.clauses().iter().position(|c| {
+            c.formula.mentions(Prop::WithinLimit) || c.formula.mentions(Prop::Overspeed)
+        });
         let shield = Shield {
             env: env.clone(),
             spec,
@@ -342,10 +343,12 @@ impl Shield {
             });
         }
         let safe = self.safe_actions(s);
-        let chosen = self.replacement_for(s, a, &safe).ok_or(ShieldError::NoSafeAction {
-            step: s.env.step,
-            vel_mps: s.env.vel_mps,
-        })?;
+        let chosen = self
+            .replacement_for(s, a, &safe)
+            .ok_or(ShieldError::NoSafeAction {
+                step: s.env.step,
+                vel_mps: s.env.vel_mps,
+            })?;
         let replacement = self.check(s, chosen)?;
         let clause = match checked.verdict {
             Verdict::Violates { clause } => Some(clause),
@@ -449,8 +452,12 @@ mod tests {
 
     fn shield(id: &str) -> Shield {
         let line = Line::shipped();
-        let env = TrainEnv::new(line.section(id).unwrap(), line.vehicle(), &EnvConfig::default())
-            .unwrap();
+        let env = TrainEnv::new(
+            line.section(id).unwrap(),
+            line.vehicle(),
+            &EnvConfig::default(),
+        )
+        .unwrap();
         Shield::new(&env, &ShieldConfig::default()).unwrap()
     }
 
@@ -473,7 +480,11 @@ mod tests {
         assert_eq!(iv.verdict, Verdict::Violates { clause: 2 });
         assert_eq!(iv.clause_text, "G(traction -> X !braking)");
         assert!(iv.n_safe > 0);
-        assert!(d2.action >= 0.0, "closest safe action to -1 is coasting: {}", d2.action);
+        assert!(
+            d2.action >= 0.0,
+            "closest safe action to -1 is coasting: {}",
+            d2.action
+        );
         assert_eq!(d2.action, 0.0);
     }
 
@@ -498,8 +509,12 @@ mod tests {
     #[test]
     fn bad_config_names_the_key() {
         let line = Line::shipped();
-        let env = TrainEnv::new(line.section("up-2").unwrap(), line.vehicle(), &EnvConfig::default())
-            .unwrap();
+        let env = TrainEnv::new(
+            line.section("up-2").unwrap(),
+            line.vehicle(),
+            &EnvConfig::default(),
+        )
+        .unwrap();
         let e = Shield::new(
             &env,
             &ShieldConfig {

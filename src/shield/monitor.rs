@@ -43,8 +43,14 @@ pub fn progress(f: &Nnf, l: Labels) -> Nnf {
         Nnf::Or(v) => Nnf::or(v.iter().map(|g| progress(g, l)).collect()),
         Nnf::Next(g) => (**g).clone(),
         Nnf::Globally(g) => Nnf::and(vec![progress(g, l), f.clone()]),
-        Nnf::WeakUntil(a, b) => Nnf::or(vec![progress(b, l), Nnf::and(vec![progress(a, l), f.clone()])]),
-        Nnf::Release(a, b) => Nnf::and(vec![progress(b, l), Nnf::or(vec![progress(a, l), f.clone()])]),
+        Nnf::WeakUntil(a, b) => Nnf::or(vec![
+            progress(b, l),
+            Nnf::and(vec![progress(a, l), f.clone()]),
+        ]),
+        Nnf::Release(a, b) => Nnf::and(vec![
+            progress(b, l),
+            Nnf::or(vec![progress(a, l), f.clone()]),
+        ]),
     }
 }
 
@@ -123,7 +129,7 @@ impl Monitor {
         let mut index: HashMap<Vec<u16>, u16> = HashMap::new();
         index.insert(start, INITIAL);
         let mut table = vec![REJECT; N_LETTERS]; // the sink loops on itself
-        // The initial state may already reject (a clause that is `false`).
+                                                 // The initial state may already reject (a clause that is `false`).
         let mut next = 1;
         while next < components.len() {
             let tuple = components[next].clone();
@@ -265,11 +271,17 @@ mod tests {
             labels(&[Prop::Stopped]),
         ];
         for code in 0..81 {
-            let trace: Vec<Labels> = (0..4).map(|i| letters[(code / 3usize.pow(i)) % 3]).collect();
+            let trace: Vec<Labels> = (0..4)
+                .map(|i| letters[(code / 3usize.pow(i)) % 3])
+                .collect();
             let mut q = m.initial();
             for n in 1..=4 {
                 q = m.step(q, trace[n - 1]);
-                assert_eq!(!m.is_reject(q), holds_on_prefix(&f, &trace[..n]), "{trace:?}[..{n}]");
+                assert_eq!(
+                    !m.is_reject(q),
+                    holds_on_prefix(&f, &trace[..n]),
+                    "{trace:?}[..{n}]"
+                );
             }
         }
     }
