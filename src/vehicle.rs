@@ -347,6 +347,22 @@ mod tests {
     }
 
     #[test]
+    fn min_braking_is_the_curve_minimum_over_the_range() {
+        let v = vehicle();
+        for top_kmh in [3.0, 50.0, 100.0, 100.5, 120.0, 140.0] {
+            let sampled = (0..=14_000)
+                .map(|i| kmh_to_mps(top_kmh * f64::from(i) / 14_000.0))
+                .map(|s| v.max_braking_kn(s))
+                .fold(f64::INFINITY, f64::min);
+            let exact = v.min_braking_kn(kmh_to_mps(top_kmh));
+            assert!(exact <= sampled + 1e-9, "{top_kmh}: {exact} vs {sampled}");
+            assert!(exact >= sampled - 0.05, "{top_kmh}: {exact} vs {sampled}");
+        }
+        // Above 100 km/h the curve jumps up, then falls below the constant part by 140 km/h.
+        assert!((v.min_braking_kn(kmh_to_mps(140.0)) - (700.0 - 2.6855 * 140.0)).abs() < 1e-9);
+    }
+
+    #[test]
     fn traction_curve_matches_the_published_points() {
         let v = vehicle();
         assert_eq!(v.max_traction_kn(kmh_to_mps(30.0)), 409.0);

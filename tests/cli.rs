@@ -127,3 +127,30 @@ fn unknown_bench_topic_is_an_error() {
         .unwrap()
         .contains("topics: env"));
 }
+
+#[test]
+fn shield_audit_reports_every_section_and_no_overspeed() {
+    let out = ssa_drl(&[
+        "shield",
+        "audit",
+        "--steps",
+        "3200",
+        "--speeds-per-state",
+        "2",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let rows: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("up-") || l.starts_with("down-"))
+        .collect();
+    assert_eq!(rows.len(), 16, "{text}");
+    assert!(
+        text.contains(" 0 overspeed events, 0 violations in all"),
+        "{text}"
+    );
+}

@@ -560,26 +560,30 @@ impl Parser<'_> {
         Ok(lhs)
     }
 
+    /// disjunction := conjunction ("|" conjunction)*
     fn disjunction(&mut self) -> Result<Ltl, LtlError> {
-        let mut lhs = self.conjunction()?;
-        while let Some(t) = self.peek().filter(|t| t.kind == TokKind::Or) {
-            let pos = t.pos;
-            self.at += 1;
-            let rhs = self.conjunction()?;
-            let span = (lhs.span.0, rhs.span.1);
-            lhs = Self::node(LtlKind::Or(Box::new(lhs), Box::new(rhs)), pos, span);
-        }
-        Ok(lhs)
+        self.left_assoc(TokKind::Or, Self::conjunction, LtlKind::Or)
     }
 
+    /// conjunction := binary ("&" binary)*
     fn conjunction(&mut self) -> Result<Ltl, LtlError> {
-        let mut lhs = self.binary()?;
-        while let Some(t) = self.peek().filter(|t| t.kind == TokKind::And) {
+        self.left_assoc(TokKind::And, Self::binary, LtlKind::And)
+    }
+
+    /// `operand (op operand)*`, folded to the left.
+    fn left_assoc(
+        &mut self,
+        op: TokKind,
+        operand: fn(&mut Self) -> Result<Ltl, LtlError>,
+        build: fn(Box<Ltl>, Box<Ltl>) -> LtlKind,
+    ) -> Result<Ltl, LtlError> {
+        let mut lhs = operand(self)?;
+        while let Some(t) = self.peek().filter(|t| t.kind == op) {
             let pos = t.pos;
             self.at += 1;
-            let rhs = self.binary()?;
+            let rhs = operand(self)?;
             let span = (lhs.span.0, rhs.span.1);
-            lhs = Self::node(LtlKind::And(Box::new(lhs), Box::new(rhs)), pos, span);
+            lhs = Self::node(build(Box::new(lhs), Box::new(rhs)), pos, span);
         }
         Ok(lhs)
     }
