@@ -23,6 +23,7 @@ pub mod reference;
 pub mod results;
 pub mod reward;
 pub mod search;
+pub mod shield;
 pub mod training;
 pub mod trajectory;
 pub mod units;

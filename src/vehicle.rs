@@ -234,6 +234,29 @@ impl Vehicle {
         self.electric_braking_kn(v_mps.max(blend_from))
     }
 
+    /// Lowest maximum braking force (kN) over all speeds in `[0, v_max_mps]`, computed from the
+    /// curve's pieces (held below the blend speed, constant, then linear in km/h), so the value is
+    /// exact rather than sampled. The shield's envelope uses it as the braking capability the
+    /// train can always count on below `v_max_mps` (the curve jumps up above 100 km/h and falls
+    /// again towards the line speed, so neither end of the range is the minimum in general).
+    pub fn min_braking_kn(&self, v_max_mps: f64) -> f64 {
+        let r = &self.raw;
+        let v_max = mps_to_kmh(v_max_mps.max(0.0));
+        // Held piece: the electric value at the blend speed, for every speed up to it.
+        let mut lowest = r.braking_linear_kn_per_kmh * r.braking_linear_until_kmh;
+        if v_max > r.braking_linear_until_kmh {
+            lowest = lowest.min(r.braking_constant_kn);
+        }
+        if v_max > r.braking_constant_until_kmh {
+            // Linear piece on (constant_until, v_max]: its minimum is at one of the ends.
+            let [c1, c0] = r.braking_high_speed_kn;
+            lowest = lowest
+                .min(c1 * r.braking_constant_until_kmh + c0)
+                .min(c1 * v_max + c0);
+        }
+        lowest
+    }
+
     /// Davis running resistance as a deceleration (m/s^2, positive): (a + b v + c v^2) / 1000
     /// with v in km/h, the coefficients being N per tonne.
     #[inline]
@@ -321,6 +344,22 @@ mod tests {
 
     fn vehicle() -> crate::vehicle::Vehicle {
         Line::shipped().vehicle().clone()
+    }
+
+    #[test]
+    fn min_braking_is_the_curve_minimum_over_the_range() {
+        let v = vehicle();
+        for top_kmh in [3.0, 50.0, 100.0, 100.5, 120.0, 140.0] {
+            let sampled = (0..=14_000)
+                .map(|i| kmh_to_mps(top_kmh * f64::from(i) / 14_000.0))
+                .map(|s| v.max_braking_kn(s))
+                .fold(f64::INFINITY, f64::min);
+            let exact = v.min_braking_kn(kmh_to_mps(top_kmh));
+            assert!(exact <= sampled + 1e-9, "{top_kmh}: {exact} vs {sampled}");
+            assert!(exact >= sampled - 0.05, "{top_kmh}: {exact} vs {sampled}");
+        }
+        // Above 100 km/h the curve jumps up, then falls below the constant part by 140 km/h.
+        assert!((v.min_braking_kn(kmh_to_mps(140.0)) - (700.0 - 2.6855 * 140.0)).abs() < 1e-9);
     }
 
     #[test]

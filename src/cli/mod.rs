@@ -5,6 +5,7 @@ mod line;
 mod optimal;
 mod plan;
 mod run;
+mod shield;
 mod simulate;
 
 use std::path::PathBuf;
@@ -38,7 +39,12 @@ enum Command {
     Run(run::RunArgs),
     /// Dry run: each cell of a pipeline with whether and why it would run.
     Plan(plan::PlanArgs),
-    /// Micro-benchmarks: median and p99 per measurement (topics: env, optimal, nn).
+    /// The post-posed shield: adversarial audit of its guarantee.
+    Shield {
+        #[command(subcommand)]
+        command: shield::ShieldCommand,
+    },
+    /// Micro-benchmarks: median and p99 per measurement (topics: env, shield, optimal, nn).
     Bench {
         /// What to measure.
         topic: String,
@@ -80,6 +86,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Optimal(args) => optimal::run(args),
         Command::Run(args) => run::run(args),
         Command::Plan(args) => plan::run(args),
+        Command::Shield { command } => shield::run(command),
         Command::Bench { topic } => bench(&topic),
     }
 }
