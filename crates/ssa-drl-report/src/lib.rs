@@ -1,0 +1,116 @@
+//! The paper's tables and figures, rebuilt from a pipeline's Parquet results alone (no
+//! recomputation): polars reads the hive-partitioned tree, plotters draws PNG and SVG with a font
+//! embedded in the binary, so a report renders the same on any server.
+//!
+//! This crate deliberately knows nothing about the simulator: its only input is the results
+//! tree documented in the main crate's `results/README.md` (plus optional per-section reference
+//! values a caller may pass, e.g. the scheduled time), so editing the simulator never recompiles
+//! polars code. Every table and figure is a function of the loaded [`Results`]; kinds of
+//! experiment absent from the results are skipped with a one-line note, not an error.
+
+pub mod figures;
+mod load;
+pub mod stats;
+pub mod table;
+pub mod tables;
+
+use std::path::{Path, PathBuf};
+
+pub use load::{CellRow, Results};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("{file}: {action}: {source}")]
+    Io {
+        file: PathBuf,
+        action: &'static str,
+        source: std::io::Error,
+    },
+    #[error("{file}: reading Parquet: {source}")]
+    Parquet {
+        file: PathBuf,
+        source: polars::error::PolarsError,
+    },
+    #[error("{what}: {source}")]
+    Polars {
+        what: String,
+        source: polars::error::PolarsError,
+    },
+    #[error("{file}: drawing: {message}")]
+    Draw { file: PathBuf, message: String },
+    #[error("{dir}: no results here (no `_cell.toml` or Parquet file under it)")]
+    Empty { dir: PathBuf },
+}
+
+/// Values of a section that are not results (they come from the line file): shown as reference
+/// columns of `table4` when the caller provides them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SectionRef {
+    pub section: String,
+    /// Published scheduled running time (s).
+    pub scheduled_time_s: f64,
+    /// Traction energy of the real recorded run (kWh), where published.
+    pub recorded_traction_kwh: Option<f64>,
+    /// Minimum running time of the physics (s): full traction, limit, latest braking.
+    pub min_running_time_s: Option<f64>,
+}
+
+/// Where a report goes and what it may add to the results.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Markdown, LaTeX and CSV tables (usually `results/<pipeline>/tables/`).
+    pub tables_dir: PathBuf,
+    /// PNG and SVG figures (usually `figures/<pipeline>/`).
+    pub figures_dir: PathBuf,
+    pub references: Vec<SectionRef>,
+}
+
+impl Options {
+    /// The default layout for a results folder `results/<pipeline>`: tables in its `tables/`,
+    /// figures in `figures/<pipeline>/` next to the `results` folder.
+    pub fn for_results(results: &Path) -> Options {
+        let name = results
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "results".into());
+        let base = results
+            .parent()
+            .and_then(Path::parent)
+            .unwrap_or(Path::new("."));
+        Options {
+            tables_dir: results.join("tables"),
+            figures_dir: base.join("figures").join(name),
+            references: Vec::new(),
+        }
+    }
+}
+
+/// What a report wrote, and what it skipped (one line each, with the reason).
+#[derive(Debug, Default)]
+pub struct Summary {
+    pub written: Vec<PathBuf>,
+    pub skipped: Vec<String>,
+}
+
+/// One artefact's outcome: the files it wrote, or why it was skipped.
+pub enum Outcome {
+    Written(Vec<PathBuf>),
+    Skipped(String),
+}
+
+/// Loads `results` and writes every table and figure the data allows.
+pub fn report(results: &Path, options: &Options) -> Result<Summary, ReportError> {
+    let data = Results::load(results)?;
+    let mut summary = Summary::default();
+    let mut record = |name: &str, outcome: Outcome| match outcome {
+        Outcome::Written(files) => summary.written.extend(files),
+        Outcome::Skipped(why) => summary.skipped.push(format!("{name}: skipped: {why}")),
+    };
+    for (name, outcome) in tables::write_all(&data, options)? {
+        record(name, outcome);
+    }
+    for (name, outcome) in figures::draw_all(&data, &options.figures_dir)? {
+        record(name, outcome);
+    }
+    Ok(summary)
+}
