@@ -3,6 +3,7 @@
 
 mod line;
 mod plan;
+mod report;
 mod run;
 mod simulate;
 
@@ -35,6 +36,8 @@ enum Command {
     Run(run::RunArgs),
     /// Dry run: each cell of a pipeline with whether and why it would run.
     Plan(plan::PlanArgs),
+    /// Rebuild the paper's tables and figures from a pipeline's Parquet results.
+    Report(report::ReportArgs),
     /// Micro-benchmarks: median and p99 per measurement (topics: env).
     Bench {
         /// What to measure.
@@ -76,6 +79,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Simulate(args) => simulate::run(args),
         Command::Run(args) => run::run(args),
         Command::Plan(args) => plan::run(args),
+        Command::Report(args) => report::run(args),
         Command::Bench { topic } => bench(&topic),
     }
 }

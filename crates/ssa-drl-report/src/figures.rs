@@ -80,6 +80,26 @@ pub struct Band {
     pub upper: Vec<(f64, f64)>,
 }
 
+/// Where a panel's legend goes (the corner its curves leave empty).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Corner {
+    UpperRight,
+    LowerRight,
+    LowerLeft,
+    LowerMiddle,
+}
+
+impl Corner {
+    fn position(self) -> SeriesLabelPosition {
+        match self {
+            Corner::UpperRight => SeriesLabelPosition::UpperRight,
+            Corner::LowerRight => SeriesLabelPosition::LowerRight,
+            Corner::LowerLeft => SeriesLabelPosition::LowerLeft,
+            Corner::LowerMiddle => SeriesLabelPosition::LowerMiddle,
+        }
+    }
+}
+
 /// What one panel of a figure shows.
 #[derive(Debug, Clone)]
 pub enum Panel {
@@ -89,6 +109,7 @@ pub enum Panel {
         y_label: String,
         series: Vec<Series>,
         bands: Vec<Band>,
+        legend: Corner,
     },
     /// Box plots (or bars of the means) per category and group.
     Groups {
@@ -235,6 +256,7 @@ where
         y_label,
         series,
         bands,
+        legend,
     } = panel
     else {
         return Ok(());
@@ -286,7 +308,7 @@ where
             .label_font((FAMILY, 13))
             .background_style(WHITE.mix(0.85))
             .border_style(RGBColor(160, 160, 160))
-            .position(SeriesLabelPosition::LowerRight)
+            .position(legend.position())
             .draw()?;
     }
     Ok(())
@@ -628,6 +650,7 @@ pub fn speed_profiles(data: &Results) -> Result<Figure, ReportError> {
             y_label: "Speed (km/h)".into(),
             series,
             bands: Vec::new(),
+            legend: Corner::LowerMiddle,
         });
     }
     Ok(Ok((panels, 2)))
@@ -664,6 +687,7 @@ pub fn reward_curves(data: &Results) -> Result<Figure, ReportError> {
             y_label: format!("Return (moving average, window {REWARD_WINDOW})"),
             series,
             bands,
+            legend: Corner::LowerRight,
         });
     }
     Ok(Ok((panels, 4)))
@@ -892,7 +916,7 @@ pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
                         width: 1,
                     });
                 }
-                panels.push(Panel::Lines { title: format!("{title}: {what}"), x_label: "Position (m)".into(), y_label: y_label.into(), series, bands: Vec::new() });
+                panels.push(Panel::Lines { title: format!("{title}: {what}"), x_label: "Position (m)".into(), y_label: y_label.into(), series, bands: Vec::new(), legend: if what == "speed" { Corner::LowerMiddle } else { Corner::LowerLeft } });
                 let base: Vec<f64> = points(&original).into_iter().map(|p| p.1).collect();
                 let mut by_delta: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
                 for (e, d, t) in &disturbed {
@@ -909,7 +933,7 @@ pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
                         Series { label: l, color: color(i), points: pts, dashed: false, width: 2 }
                     })
                     .collect();
-                panels.push(Panel::Lines { title: format!("{title}: PCC of {what}"), x_label: "εr (disturbance probability)".into(), y_label: "PCC with the original".into(), series, bands: Vec::new() });
+                panels.push(Panel::Lines { title: format!("{title}: PCC of {what}"), x_label: "εr (disturbance probability)".into(), y_label: "PCC with the original".into(), series, bands: Vec::new(), legend: Corner::LowerLeft });
             }
         }
     }
@@ -954,6 +978,7 @@ pub fn additional_learner(data: &Results) -> Result<Figure, ReportError> {
                 y_label: "Speed (km/h)".into(),
                 series,
                 bands: Vec::new(),
+                legend: Corner::LowerMiddle,
             });
         }
     }

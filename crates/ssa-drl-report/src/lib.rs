@@ -66,20 +66,27 @@ pub struct Options {
 }
 
 impl Options {
-    /// The default layout for a results folder `results/<pipeline>`: tables in its `tables/`,
-    /// figures in `figures/<pipeline>/` next to the `results` folder.
+    /// The default layout for a results folder: tables in its `tables/`; figures in
+    /// `figures/<pipeline>/` beside the `results/` folder for the usual `results/<pipeline>`,
+    /// else in the results folder's own `figures/` (so a report never writes outside a custom
+    /// `--results DIR` except there).
     pub fn for_results(results: &Path) -> Options {
         let name = results
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "results".into());
-        let base = results
-            .parent()
-            .and_then(Path::parent)
-            .unwrap_or(Path::new("."));
+        let parent = results.parent();
+        let figures_dir = match parent {
+            Some(p) if p.file_name().is_some_and(|n| n == "results") => p
+                .parent()
+                .unwrap_or(Path::new("."))
+                .join("figures")
+                .join(&name),
+            _ => results.join("figures"),
+        };
         Options {
             tables_dir: results.join("tables"),
-            figures_dir: base.join("figures").join(name),
+            figures_dir,
             references: Vec::new(),
         }
     }

@@ -140,7 +140,12 @@ impl Cell<'_> {
             .extra
             .iter()
             .find(|(k, _)| *k == "epsilon_r")
-            .map_or(0.0, |(_, v)| v.parse::<f64>().unwrap());
+            .map_or(0.0, |(_, v)| v.parse::<f64>().unwrap())
+            * self
+                .extra
+                .iter()
+                .find(|(k, _)| *k == "delta_r")
+                .map_or(1.0, |(_, v)| 1.0 + v.parse::<f64>().unwrap());
         let shape = match self.variant {
             "ssa" => 1.0,
             "shield" => 0.95,
