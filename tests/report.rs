@@ -40,7 +40,10 @@ fn assert_figure(dir: &Path, stem: &str) {
     let png = dir.join(format!("{stem}.png"));
     let (w, h) = png_size(&png);
     assert!(w >= 640 && h >= 460, "{stem}.png is {w}x{h}");
-    assert!(fs::metadata(&png).unwrap().len() > 20_000, "{stem}.png is nearly empty");
+    assert!(
+        fs::metadata(&png).unwrap().len() > 20_000,
+        "{stem}.png is nearly empty"
+    );
     let svg = fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
     assert!(svg.len() > 5_000 && svg.contains("<text"), "{stem}.svg");
 }
@@ -56,7 +59,10 @@ fn csv_row(file: &Path, first: &[&str]) -> Vec<(String, String)> {
             first.iter().enumerate().all(|(i, c)| cells[i] == *c)
         })
         .unwrap_or_else(|| panic!("no row {first:?} in {}:\n{text}", file.display()));
-    header.into_iter().zip(row.split(',').map(String::from)).collect()
+    header
+        .into_iter()
+        .zip(row.split(',').map(String::from))
+        .collect()
 }
 
 fn get(row: &[(String, String)], column: &str) -> String {
@@ -84,10 +90,25 @@ fn quick_pipeline_run_ends_with_its_report() {
     let dir = temp_dir("report-quick");
     let results = dir.join("quick");
     let quick = concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines/quick.toml");
-    let out = run_ok(&["run", quick, "--results", results.to_str().unwrap(), "--quiet"]);
+    let out = run_ok(&[
+        "run",
+        quick,
+        "--results",
+        results.to_str().unwrap(),
+        "--quiet",
+    ]);
     let text = stdout(&out);
-    for kind in ["tablecompare", "table5", "rewardcurve", "protectcountsbox", "time_distribution"] {
-        assert!(text.contains(&format!("note: {kind}: skipped: ")), "{kind}:\n{text}");
+    for kind in [
+        "tablecompare",
+        "table5",
+        "rewardcurve",
+        "protectcountsbox",
+        "time_distribution",
+    ] {
+        assert!(
+            text.contains(&format!("note: {kind}: skipped: ")),
+            "{kind}:\n{text}"
+        );
     }
     let figures = results.join("figures");
     assert_figure(&figures, "speedprofile");
@@ -99,10 +120,19 @@ fn quick_pipeline_run_ends_with_its_report() {
     let batches = read_batches(&cell.join("episodes.parquet"));
     let (mut times, mut energies) = (Vec::new(), Vec::new());
     for b in &batches {
-        let phase = b.column_by_name("phase").unwrap().as_dictionary::<Int32Type>();
+        let phase = b
+            .column_by_name("phase")
+            .unwrap()
+            .as_dictionary::<Int32Type>();
         let names = phase.values().as_string::<i32>();
-        let t = b.column_by_name("running_time_s").unwrap().as_primitive::<Float64Type>();
-        let e = b.column_by_name("energy_net_kwh").unwrap().as_primitive::<Float64Type>();
+        let t = b
+            .column_by_name("running_time_s")
+            .unwrap()
+            .as_primitive::<Float64Type>();
+        let e = b
+            .column_by_name("energy_net_kwh")
+            .unwrap()
+            .as_primitive::<Float64Type>();
         for i in 0..b.num_rows() {
             if names.value(phase.keys().value(i) as usize) == "execution" {
                 times.push(t.value(i));
@@ -115,15 +145,31 @@ fn quick_pipeline_run_ends_with_its_report() {
     let row = csv_row(&tables.join("table4.csv"), &["3", "Up"]);
     let line = ssa_drl::line::Line::shipped();
     let up3 = line.section("up-3").unwrap();
-    assert_eq!(get(&row, "Time (s)"), format!("{:.2}", up3.scheduled_time_s));
+    assert_eq!(
+        get(&row, "Time (s)"),
+        format!("{:.2}", up3.scheduled_time_s)
+    );
     let cell_text = get(&row, "Simulation time (s) flat-out");
-    assert!(cell_text.starts_with(&format!("{:.2} ± ", mean(&times))), "{cell_text}");
+    assert!(
+        cell_text.starts_with(&format!("{:.2} ± ", mean(&times))),
+        "{cell_text}"
+    );
     let cell_text = get(&row, "Simulation energy (kWh) flat-out");
-    assert!(cell_text.starts_with(&format!("{:.2} ± ", mean(&energies))), "{cell_text}");
+    assert!(
+        cell_text.starts_with(&format!("{:.2} ± ", mean(&energies))),
+        "{cell_text}"
+    );
     let min_time: f64 = get(&row, "Minimum time (s)").parse().unwrap();
-    assert!(min_time <= mean(&times) + 1.0, "flat-out runs at about the minimum time");
+    assert!(
+        min_time <= mean(&times) + 1.0,
+        "flat-out runs at about the minimum time"
+    );
     let cells = fs::read_to_string(tables.join("cells.csv")).unwrap();
-    assert_eq!(cells.lines().filter(|l| l.contains(",done,")).count(), 12, "{cells}");
+    assert_eq!(
+        cells.lines().filter(|l| l.contains(",done,")).count(),
+        12,
+        "{cells}"
+    );
     for ext in ["md", "tex"] {
         assert!(tables.join(format!("table4.{ext}")).is_file());
     }
@@ -138,11 +184,19 @@ fn quick_pipeline_run_ends_with_its_report() {
     }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/notebooks/analysis.py");
     let out = Command::new("python3")
-        .args([script, results.to_str().unwrap(), tables.join("table4.csv").to_str().unwrap()])
+        .args([
+            script,
+            results.to_str().unwrap(),
+            tables.join("table4.csv").to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(text.contains("analysis ok: 12 rows"), "{text}");
 }
 
@@ -181,19 +235,33 @@ fn write_cell(root: &Path, parts: &[(&str, &str)], training: u32, optional: bool
         .dict("phase", rows.iter().map(|r| r.0))
         .u32("episode", rows.iter().map(|r| r.1))
         .u32("steps", rows.iter().map(|_| STEPS))
-        .f64("return", rows.iter().map(|r| -150.0 + 5.0 * r.1 as f64 + seed as f64))
-        .f64("running_time_s", rows.iter().map(|r| 90.0 + r.1 as f64 + seed as f64))
-        .f64("energy_traction_kwh", rows.iter().map(|r| 25.0 + r.1 as f64))
+        .f64(
+            "return",
+            rows.iter().map(|r| -150.0 + 5.0 * r.1 as f64 + seed as f64),
+        )
+        .f64(
+            "running_time_s",
+            rows.iter().map(|r| 90.0 + r.1 as f64 + seed as f64),
+        )
+        .f64(
+            "energy_traction_kwh",
+            rows.iter().map(|r| 25.0 + r.1 as f64),
+        )
         .f64("energy_regen_kwh", rows.iter().map(|_| 4.0))
         .f64("energy_net_kwh", rows.iter().map(|r| 21.0 + r.1 as f64))
         .u32("overspeed_steps", rows.iter().map(|_| 0))
-        .u32("interventions", rows.iter().map(|r| protect(variant, r.0, r.1, seed)))
+        .u32(
+            "interventions",
+            rows.iter().map(|r| protect(variant, r.0, r.1, seed)),
+        )
         .into_batch("episodes")
         .unwrap();
     write_parquet_atomic(&dir.join("episodes.parquet"), &batch, &[]).unwrap();
     let n = (EXECUTION * STEPS) as usize;
     let k = |i: usize| (i % STEPS as usize) as f64;
-    let speed = |s: f64| ((s * 2.5).min(top).min((STEPS as f64 - s) * 3.0) + wiggle * (s * 1.3).sin()).max(0.0);
+    let speed = |s: f64| {
+        ((s * 2.5).min(top).min((STEPS as f64 - s) * 3.0) + wiggle * (s * 1.3).sin()).max(0.0)
+    };
     let mut steps = Columns::new()
         .dict("phase", (0..n).map(|_| "execution"))
         .u32("episode", (0..n).map(|i| i as u32 / STEPS))
@@ -203,29 +271,51 @@ fn write_cell(root: &Path, parts: &[(&str, &str)], training: u32, optional: bool
         .f64("v_start_mps", (0..n).map(|i| speed(k(i))))
         .f64("v_end_mps", (0..n).map(|i| speed(k(i) + 1.0)))
         .f64("v_end_kmh", (0..n).map(|i| speed(k(i) + 1.0) * 3.6))
-        .f64("action", (0..n).map(|i| ((speed(k(i) + 1.0) - speed(k(i))) / 2.5).clamp(-1.0, 1.0)))
-        .f64("accel_mps2", (0..n).map(|i| (speed(k(i) + 1.0).powi(2) - speed(k(i)).powi(2)) / 80.0))
-        .f64("limit_kmh", (0..n).map(|i| if k(i) < 24.0 { 70.0 } else { 0.0 }));
+        .f64(
+            "action",
+            (0..n).map(|i| ((speed(k(i) + 1.0) - speed(k(i))) / 2.5).clamp(-1.0, 1.0)),
+        )
+        .f64(
+            "accel_mps2",
+            (0..n).map(|i| (speed(k(i) + 1.0).powi(2) - speed(k(i)).powi(2)) / 80.0),
+        )
+        .f64(
+            "limit_kmh",
+            (0..n).map(|i| if k(i) < 24.0 { 70.0 } else { 0.0 }),
+        );
     if optional {
         if variant != "drl" {
             steps = steps.f64("supervision_kmh", (0..n).map(|i| 70.0 - k(i) * 0.4));
         }
         steps = steps
-            .f64("get_action_time_s", (0..n).map(|i| 2e-5 * (1.0 + k(i) % 4.0)))
-            .f64("transition_time_s", (0..n).map(|i| 3e-6 * (1.0 + k(i) % 2.0)));
+            .f64(
+                "get_action_time_s",
+                (0..n).map(|i| 2e-5 * (1.0 + k(i) % 4.0)),
+            )
+            .f64(
+                "transition_time_s",
+                (0..n).map(|i| 3e-6 * (1.0 + k(i) % 2.0)),
+            );
     }
     let steps = steps.into_batch("steps").unwrap();
     write_parquet_atomic(&dir.join("steps.parquet"), &steps, &[]).unwrap();
     let timings = Columns::new()
         .dict("phase", ["training", "execution"])
         .u32("episodes", [training, EXECUTION])
-        .u64("steps", [(training * STEPS) as u64, (EXECUTION * STEPS) as u64])
+        .u64(
+            "steps",
+            [(training * STEPS) as u64, (EXECUTION * STEPS) as u64],
+        )
         .f64("wall_time_s", [0.125, 0.5])
         .f64("steps_per_s", [1.0, 1.0])
         .into_batch("timings")
         .unwrap();
     write_parquet_atomic(&dir.join("timings.parquet"), &timings, &[]).unwrap();
-    write_text_atomic(&dir.join("_cell.toml"), "key = \"0123456789abcdef\"\nstatus = \"done\"\n").unwrap();
+    write_text_atomic(
+        &dir.join("_cell.toml"),
+        "key = \"0123456789abcdef\"\nstatus = \"done\"\n",
+    )
+    .unwrap();
     dir
 }
 
@@ -233,21 +323,54 @@ fn synthetic_tree(root: &Path) {
     for section in ["up-1", "down-1"] {
         for seed in ["1", "2"] {
             for variant in ["drl", "shield", "ssa"] {
-                let parts = [("experiment", "basic"), ("algo", "sac"), ("variant", variant), ("section", section), ("seed", seed)];
+                let parts = [
+                    ("experiment", "basic"),
+                    ("algo", "sac"),
+                    ("variant", variant),
+                    ("section", section),
+                    ("seed", seed),
+                ];
                 write_cell(root, &parts, TRAINING, true);
             }
         }
     }
     for (algo, variant) in [("ddpg", "ssa"), ("constant:1", "none")] {
-        let parts = [("experiment", "transfer"), ("algo", algo), ("variant", variant), ("section", "up-2"), ("seed", "1")];
+        let parts = [
+            ("experiment", "transfer"),
+            ("algo", algo),
+            ("variant", variant),
+            ("section", "up-2"),
+            ("seed", "1"),
+        ];
         write_cell(root, &parts, 0, false);
     }
-    for (eps, delta) in [("0", "0"), ("0.2", "0.1"), ("0.4", "0.1"), ("0.2", "0.3"), ("0.4", "0.3")] {
-        let parts = [("experiment", "robustness"), ("algo", "ddpg"), ("variant", "ssa"), ("section", "up-1"), ("seed", "1"), ("epsilon_r", eps), ("delta_r", delta)];
+    for (eps, delta) in [
+        ("0", "0"),
+        ("0.2", "0.1"),
+        ("0.4", "0.1"),
+        ("0.2", "0.3"),
+        ("0.4", "0.3"),
+    ] {
+        let parts = [
+            ("experiment", "robustness"),
+            ("algo", "ddpg"),
+            ("variant", "ssa"),
+            ("section", "up-1"),
+            ("seed", "1"),
+            ("epsilon_r", eps),
+            ("delta_r", delta),
+        ];
         write_cell(root, &parts, 0, false);
     }
     for learner in ["half", "double", "one-layer-more"] {
-        let parts = [("experiment", "ablation"), ("algo", "sac"), ("variant", "ssa"), ("section", "up-4"), ("seed", "1"), ("learner", learner)];
+        let parts = [
+            ("experiment", "ablation"),
+            ("algo", "sac"),
+            ("variant", "ssa"),
+            ("section", "up-4"),
+            ("seed", "1"),
+            ("learner", learner),
+        ];
         write_cell(root, &parts, 0, false);
     }
 }
@@ -263,7 +386,11 @@ fn every_figure_and_table_from_a_synthetic_tree() {
         .output()
         .unwrap();
     let text = stdout(&out);
-    assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(!text.contains("skipped"), "{text}");
     // results/<name> puts the figures in figures/<name> beside results/.
     let figures = dir.join("figures").join("synthetic");
@@ -271,7 +398,10 @@ fn every_figure_and_table_from_a_synthetic_tree() {
         assert_figure(&figures, stem);
     }
     let tables = results.join("tables");
-    for (phase, process, n) in [("training", "Train", TRAINING), ("execution", "Execution", EXECUTION)] {
+    for (phase, process, n) in [
+        ("training", "Train", TRAINING),
+        ("execution", "Execution", EXECUTION),
+    ] {
         let m = |variant: &str| {
             let v: Vec<f64> = [1u64, 2]
                 .iter()
@@ -280,17 +410,30 @@ fn every_figure_and_table_from_a_synthetic_tree() {
             mean(&v)
         };
         let row = csv_row(&tables.join("tablecompare.csv"), &["1", "Up", process]);
-        assert_eq!(get(&row, "SSA-SAC protect times"), format!("{:.2}", m("ssa")));
-        assert_eq!(get(&row, "Sh-SAC protect times"), format!("{:.2}", m("shield")));
+        assert_eq!(
+            get(&row, "SSA-SAC protect times"),
+            format!("{:.2}", m("ssa"))
+        );
+        assert_eq!(
+            get(&row, "Sh-SAC protect times"),
+            format!("{:.2}", m("shield"))
+        );
         let decline = ((m("ssa") - m("shield")) / m("shield")).abs() * 100.0;
         assert_eq!(get(&row, "SAC comparison (%)"), format!("{decline:.2}"));
     }
     let row = csv_row(&tables.join("table5.csv"), &["2", "Up"]);
     assert_eq!(get(&row, "Actor"), "SSA-DDPG");
-    let noise: Vec<f64> = (0..EXECUTION).map(|e| protect("none", "execution", e, 1) as f64).collect();
+    let noise: Vec<f64> = (0..EXECUTION)
+        .map(|e| protect("none", "execution", e, 1) as f64)
+        .collect();
     assert_eq!(get(&row, "Noise test"), format!("{:.2}", mean(&noise)));
     assert_eq!(get(&row, "Maximum step"), STEPS.to_string());
     let cells = fs::read_to_string(tables.join("cells.csv")).unwrap();
     assert_eq!(cells.lines().count(), 1 + 12 + 2 + 5 + 3);
-    assert!(cells.lines().all(|l| l.starts_with("experiment") || l.ends_with(",done,0123456789ab,0.625")), "{cells}");
+    assert!(
+        cells
+            .lines()
+            .all(|l| l.starts_with("experiment") || l.ends_with(",done,0123456789ab,0.625")),
+        "{cells}"
+    );
 }

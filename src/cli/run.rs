@@ -117,9 +117,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         }
     }
     if shard.count > 1 {
-        println!("note: report skipped for a shard: run `ssa-drl report {}` once every shard is done", results.display());
-    } else if done + skipped > 0 {
-        super::report::report(&results, &plan.line, ssa_drl_report::Options::for_results(&results))?;
+        println!(
+            "note: report skipped for a shard: run `ssa-drl report {}` once every shard is done",
+            results.display()
+        );
+    } else if interrupted == 0 && done + skipped > 0 {
+        super::report::report(
+            &results,
+            &plan.line,
+            ssa_drl_report::Options::for_results(&results),
+        )?;
     }
     Ok(if failed + failed_before + interrupted == 0 {
         ExitCode::SUCCESS

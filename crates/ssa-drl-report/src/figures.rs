@@ -27,6 +27,7 @@ use polars::prelude::DataFrame;
 
 use crate::load::{f64s, filter_eq, strs};
 use crate::stats::{five_numbers, mean_std, moving_average, pcc, REWARD_WINDOW};
+use crate::table::tmp_path;
 use crate::tables::{label, section_order};
 use crate::{Outcome, ReportError, Results};
 
@@ -137,10 +138,7 @@ pub enum Panel {
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
 /// Draws every figure the results allow, skipping absent kinds with a note.
-pub fn draw_all(
-    data: &Results,
-    dir: &Path,
-) -> Result<Vec<(&'static str, Outcome)>, ReportError> {
+pub fn draw_all(data: &Results, dir: &Path) -> Result<Vec<(&'static str, Outcome)>, ReportError> {
     let figures: [(&'static str, FigureFn); 7] = [
         ("speedprofile", speed_profiles),
         ("rewardcurve", reward_curves),
@@ -191,13 +189,22 @@ pub fn save(
             message: e.to_string(),
         }
     };
+    // Drawn to temporary files, then renamed: a failed or killed report leaves no half figure.
+    let (png_tmp, svg_tmp) = (tmp_path(&png), tmp_path(&svg));
     {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        let root = BitMapBackend::new(&png_tmp, size).into_drawing_area();
         draw_grid(&root, panels, rows, cols).map_err(draw_err(&png))?;
     }
     {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        let root = SVGBackend::new(&svg_tmp, size).into_drawing_area();
         draw_grid(&root, panels, rows, cols).map_err(draw_err(&svg))?;
+    }
+    for (tmp, path) in [(&png_tmp, &png), (&svg_tmp, &svg)] {
+        std::fs::rename(tmp, path).map_err(|source| ReportError::Io {
+            file: path.clone(),
+            action: "renaming into place",
+            source,
+        })?;
     }
     Ok(vec![png, svg])
 }
@@ -297,9 +304,9 @@ where
         };
         if !s.label.is_empty() {
             let c = s.color;
-            drawn
-                .label(s.label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+            drawn.label(s.label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
+            });
         }
     }
     if series.iter().any(|s| !s.label.is_empty()) {
@@ -349,7 +356,11 @@ where
             five_numbers(v)
         }
     };
-    let tops = values.iter().flatten().filter_map(|v| summary(v)).map(|s| s[4]);
+    let tops = values
+        .iter()
+        .flatten()
+        .filter_map(|v| summary(v))
+        .map(|s| s[4]);
     let (_, y1) = padded(tops.chain([0.0]), true);
     let n = categories.len() as f64;
     let mut chart = ChartBuilder::on(area)
@@ -383,16 +394,34 @@ where
             let right = left + width * 0.8;
             let mid = (left + right) / 2.0;
             if *bars {
-                boxes.push(Rectangle::new([(left, 0.0), (right, med)], c.mix(0.75).filled()));
+                boxes.push(Rectangle::new(
+                    [(left, 0.0), (right, med)],
+                    c.mix(0.75).filled(),
+                ));
             } else {
-                boxes.push(Rectangle::new([(left, q1), (right, q3)], c.mix(0.3).filled()));
+                boxes.push(Rectangle::new(
+                    [(left, q1), (right, q3)],
+                    c.mix(0.3).filled(),
+                ));
                 boxes.push(Rectangle::new([(left, q1), (right, q3)], c.stroke_width(2)));
-                shapes.push(PathElement::new(vec![(left, med), (right, med)], c.stroke_width(3)));
-                shapes.push(PathElement::new(vec![(mid, min), (mid, q1)], c.stroke_width(1)));
-                shapes.push(PathElement::new(vec![(mid, q3), (mid, max)], c.stroke_width(1)));
+                shapes.push(PathElement::new(
+                    vec![(left, med), (right, med)],
+                    c.stroke_width(3),
+                ));
+                shapes.push(PathElement::new(
+                    vec![(mid, min), (mid, q1)],
+                    c.stroke_width(1),
+                ));
+                shapes.push(PathElement::new(
+                    vec![(mid, q3), (mid, max)],
+                    c.stroke_width(1),
+                ));
                 let cap = width * 0.2;
                 for y in [min, max] {
-                    shapes.push(PathElement::new(vec![(mid - cap, y), (mid + cap, y)], c.stroke_width(1)));
+                    shapes.push(PathElement::new(
+                        vec![(mid - cap, y), (mid + cap, y)],
+                        c.stroke_width(1),
+                    ));
                 }
             }
         }
@@ -400,7 +429,9 @@ where
         chart
             .draw_series(shapes)?
             .label(name.as_str())
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], c.mix(0.75).filled()));
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 6), (x + 16, y + 6)], c.mix(0.75).filled())
+            });
     }
     chart
         .configure_series_labels()
@@ -463,13 +494,17 @@ where
                 heat_color(p).filled(),
             )))?;
             let ink = if p > 50.0 { WHITE } else { BLACK };
-            let style = TextStyle::from((FAMILY, 13).into_font())
-                .color(&ink)
-                .pos(plotters::style::text_anchor::Pos::new(
+            let style = TextStyle::from((FAMILY, 13).into_font()).color(&ink).pos(
+                plotters::style::text_anchor::Pos::new(
                     plotters::style::text_anchor::HPos::Center,
                     plotters::style::text_anchor::VPos::Center,
-                ));
-            chart.draw_series(std::iter::once(Text::new(format!("{p:.0}%"), (x, y), style)))?;
+                ),
+            );
+            chart.draw_series(std::iter::once(Text::new(
+                format!("{p:.0}%"),
+                (x, y),
+                style,
+            )))?;
         }
     }
     Ok(())
@@ -487,7 +522,10 @@ fn section_title(id: &str) -> String {
 }
 
 fn sorted_sections(df: &DataFrame) -> Vec<String> {
-    let set: BTreeSet<String> = strs(df, "section").unwrap_or_default().into_iter().collect();
+    let set: BTreeSet<String> = strs(df, "section")
+        .unwrap_or_default()
+        .into_iter()
+        .collect();
     let mut v: Vec<String> = set.into_iter().collect();
     v.sort_by_key(|s| section_order(s));
     v
@@ -552,8 +590,18 @@ fn trace(df: &DataFrame) -> Result<Option<Trace>, ReportError> {
     if order.is_empty() {
         return Ok(None);
     }
-    let pick = |v: &[f64]| -> Vec<f64> { order.iter().map(|&i| v.get(i).copied().unwrap_or(f64::NAN)).collect() };
-    let (xs, xe, vs, ve) = (col("x_start_m"), col("x_end_m"), col("v_start_mps"), col("v_end_kmh"));
+    let pick = |v: &[f64]| -> Vec<f64> {
+        order
+            .iter()
+            .map(|&i| v.get(i).copied().unwrap_or(f64::NAN))
+            .collect()
+    };
+    let (xs, xe, vs, ve) = (
+        col("x_start_m"),
+        col("x_end_m"),
+        col("v_start_mps"),
+        col("v_end_kmh"),
+    );
     let (xs, xe, vs, ve) = (pick(&xs), pick(&xe), pick(&vs), pick(&ve));
     let mut x_m = vec![xs[0]];
     x_m.extend(&xe);
@@ -577,7 +625,8 @@ fn trace(df: &DataFrame) -> Result<Option<Trace>, ReportError> {
         limit,
         supervision,
         // x of action/accel: the step's start position (xs)
-    }).map(|mut t| {
+    })
+    .map(|mut t| {
         t.limit.retain(|(_, _, l)| *l > 0.0);
         t
     }))
@@ -626,8 +675,13 @@ pub fn speed_profiles(data: &Results) -> Result<Figure, ReportError> {
         let mut limit = None;
         let mut supervision = None;
         for (i, (lab, algo, variant)) in variants.iter().enumerate() {
-            let cell = filter_eq(&basic, &[("section", &section), ("algo", algo), ("variant", variant)])?;
-            let Some(t) = first_trace(&cell)? else { continue };
+            let cell = filter_eq(
+                &basic,
+                &[("section", &section), ("algo", algo), ("variant", variant)],
+            )?;
+            let Some(t) = first_trace(&cell)? else {
+                continue;
+            };
             if limit.is_none() {
                 limit = Some(limit_series(&t));
             }
@@ -635,7 +689,11 @@ pub fn speed_profiles(data: &Results) -> Result<Figure, ReportError> {
                 supervision = Some(Series {
                     label: "supervision curve".into(),
                     color: RGBColor(90, 90, 90),
-                    points: t.x_m[1..].iter().copied().zip(sup.iter().copied()).collect(),
+                    points: t.x_m[1..]
+                        .iter()
+                        .copied()
+                        .zip(sup.iter().copied())
+                        .collect(),
                     dashed: true,
                     width: 2,
                 });
@@ -664,7 +722,9 @@ pub fn reward_curves(data: &Results) -> Result<Figure, ReportError> {
     };
     let training = filter_eq(episodes, &[("experiment", "basic"), ("phase", "training")])?;
     if training.height() == 0 {
-        return Ok(Err("no training episodes in the basic experiment (fixed policies only)".into()));
+        return Ok(Err(
+            "no training episodes in the basic experiment (fixed policies only)".into(),
+        ));
     }
     let variants = labelled_variants(&training);
     let mut panels = Vec::new();
@@ -672,14 +732,27 @@ pub fn reward_curves(data: &Results) -> Result<Figure, ReportError> {
         let mut series = Vec::new();
         let mut bands = Vec::new();
         for (i, (lab, algo, variant)) in variants.iter().enumerate() {
-            let cell = filter_eq(&training, &[("section", &section), ("algo", algo), ("variant", variant)])?;
+            let cell = filter_eq(
+                &training,
+                &[("section", &section), ("algo", algo), ("variant", variant)],
+            )?;
             let curves = smoothed_returns_per_seed(&cell);
             if curves.is_empty() {
                 continue;
             }
             let (mean, lower, upper) = mean_band(&curves);
-            series.push(Series { label: lab.clone(), color: color(i), points: mean, dashed: false, width: 2 });
-            bands.push(Band { color: color(i), lower, upper });
+            series.push(Series {
+                label: lab.clone(),
+                color: color(i),
+                points: mean,
+                dashed: false,
+                width: 2,
+            });
+            bands.push(Band {
+                color: color(i),
+                lower,
+                upper,
+            });
         }
         panels.push(Panel::Lines {
             title: format!("{}: reward curve", section_title(&section)),
@@ -700,7 +773,10 @@ pub fn smoothed_returns_per_seed(df: &DataFrame) -> Vec<Vec<f64>> {
     let ret = f64s(df, "return").unwrap_or_default();
     let mut by_seed: BTreeMap<i64, Vec<(f64, f64)>> = BTreeMap::new();
     for i in 0..seeds.len() {
-        by_seed.entry(seeds[i] as i64).or_default().push((eps[i], ret[i]));
+        by_seed
+            .entry(seeds[i] as i64)
+            .or_default()
+            .push((eps[i], ret[i]));
     }
     by_seed
         .into_values()
@@ -712,8 +788,14 @@ pub fn smoothed_returns_per_seed(df: &DataFrame) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// (x, y) points of a curve.
+pub type Points = Vec<(f64, f64)>;
+
+/// One of a trace's curves against position.
+type Quantity = fn(&Trace) -> Points;
+
 /// Mean curve and mean ± std band over curves (per index, over the curves that reach it).
-pub fn mean_band(curves: &[Vec<f64>]) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
+pub fn mean_band(curves: &[Vec<f64>]) -> (Points, Points, Points) {
     let len = curves.iter().map(Vec::len).max().unwrap_or(0);
     let (mut mean, mut lower, mut upper) = (Vec::new(), Vec::new(), Vec::new());
     for k in 0..len {
@@ -741,7 +823,9 @@ fn protect_panels(data: &Results, bars: bool) -> Result<Figure, ReportError> {
         .filter(|(_, _, v)| v == "ssa" || v == "shield")
         .collect();
     if variants.is_empty() {
-        return Ok(Err("no shield or ssa variant in the basic experiment".into()));
+        return Ok(Err(
+            "no shield or ssa variant in the basic experiment".into()
+        ));
     }
     let algos: BTreeSet<String> = variants.iter().map(|(_, a, _)| a.clone()).collect();
     let mut panels = Vec::new();
@@ -773,9 +857,20 @@ fn protect_panels(data: &Results, bars: bool) -> Result<Figure, ReportError> {
                 panels.push(Panel::Groups {
                     title: format!("{}: {dir} direction ({process})", algo.to_uppercase()),
                     x_label: "Section".into(),
-                    y_label: if bars { "Mean protect times per episode".into() } else { "Protect times per episode".into() },
-                    categories: sections.iter().map(|s| s.split_once('-').map_or(s.clone(), |(_, n)| n.to_string())).collect(),
-                    groups: groups.iter().enumerate().map(|(i, (l, _))| (l.clone(), color(i))).collect(),
+                    y_label: if bars {
+                        "Mean protect times per episode".into()
+                    } else {
+                        "Protect times per episode".into()
+                    },
+                    categories: sections
+                        .iter()
+                        .map(|s| s.split_once('-').map_or(s.clone(), |(_, n)| n.to_string()))
+                        .collect(),
+                    groups: groups
+                        .iter()
+                        .enumerate()
+                        .map(|(i, (l, _))| (l.clone(), color(i)))
+                        .collect(),
                     values,
                     bars,
                 });
@@ -802,7 +897,14 @@ pub fn protect_counts(data: &Results) -> Result<Figure, ReportError> {
 /// Time bins of `fig:time_distribution` (s): log-spaced up to the 200 ms control cycle.
 pub const TIME_BINS_S: [f64; 7] = [1e-6, 1e-5, 1e-4, 1e-3, 5e-3, 2e-2, 2e-1];
 pub const TIME_BIN_LABELS: [&str; 8] = [
-    "< 1 µs", "1-10 µs", "10-100 µs", "0.1-1 ms", "1-5 ms", "5-20 ms", "20-200 ms", "≥ 200 ms",
+    "< 1 µs",
+    "1-10 µs",
+    "10-100 µs",
+    "0.1-1 ms",
+    "1-5 ms",
+    "5-20 ms",
+    "20-200 ms",
+    "≥ 200 ms",
 ];
 
 /// Percentage of `times` in each bin of [`TIME_BINS_S`].
@@ -853,7 +955,9 @@ pub fn time_distribution(data: &Results) -> Result<Figure, ReportError> {
         }
     }
     if panels.is_empty() {
-        return Ok(Err("no recorded calculation times in the basic experiment's steps".into()));
+        return Ok(Err(
+            "no recorded calculation times in the basic experiment's steps".into(),
+        ));
     }
     Ok(Ok((panels, 2)))
 }
@@ -865,17 +969,29 @@ pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
     let Some(steps) = &data.steps else {
         return Ok(Err("no steps table".into()));
     };
-    let rob = filter_eq(steps, &[("experiment", "robustness"), ("phase", "execution")])?;
+    let rob = filter_eq(
+        steps,
+        &[("experiment", "robustness"), ("phase", "execution")],
+    )?;
     if rob.height() == 0 {
         return Ok(Err("no execution steps of the robustness experiment".into()));
     }
     if !rob.schema().contains("epsilon_r") || !rob.schema().contains("delta_r") {
-        return Ok(Err("the robustness steps have no epsilon_r / delta_r (partition or column)".into()));
+        return Ok(Err(
+            "the robustness steps have no epsilon_r / delta_r (partition or column)".into(),
+        ));
     }
     let mut panels = Vec::new();
     for section in sorted_sections(&rob) {
         for (lab, algo, variant) in labelled_variants(&rob) {
-            let rows = filter_eq(&rob, &[("section", &section), ("algo", &algo), ("variant", &variant)])?;
+            let rows = filter_eq(
+                &rob,
+                &[
+                    ("section", &section),
+                    ("algo", &algo),
+                    ("variant", &variant),
+                ],
+            )?;
             // The undisturbed run: epsilon_r = 0 (however the value is spelled).
             let Some(zero) = distinct(&rows, "epsilon_r")
                 .into_iter()
@@ -889,7 +1005,10 @@ pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
             let mut disturbed = Vec::new();
             for eps in distinct(&rows, "epsilon_r") {
                 for delta in distinct(&rows, "delta_r") {
-                    let (e, d) = (eps.parse::<f64>().unwrap_or(f64::NAN), delta.parse::<f64>().unwrap_or(f64::NAN));
+                    let (e, d) = (
+                        eps.parse::<f64>().unwrap_or(f64::NAN),
+                        delta.parse::<f64>().unwrap_or(f64::NAN),
+                    );
                     if e == 0.0 {
                         continue;
                     }
@@ -900,29 +1019,63 @@ pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
                 }
             }
             let title = format!("{} {lab}", section_title(&section));
-            let quantities: [(&str, &str, fn(&Trace) -> Vec<(f64, f64)>); 3] = [
-                ("speed", "Speed (km/h)", |t| t.x_m.iter().copied().zip(t.v_kmh.iter().copied()).collect()),
-                ("action", "Action (-1 brake … 1 traction)", |t| t.x_m.iter().copied().zip(t.action.iter().copied()).collect()),
-                ("acceleration", "Acceleration (m/s²)", |t| t.x_m.iter().copied().zip(t.accel.iter().copied()).collect()),
+            let quantities: [(&str, &str, Quantity); 3] = [
+                ("speed", "Speed (km/h)", |t| {
+                    t.x_m.iter().copied().zip(t.v_kmh.iter().copied()).collect()
+                }),
+                ("action", "Action (-1 brake … 1 traction)", |t| {
+                    t.x_m
+                        .iter()
+                        .copied()
+                        .zip(t.action.iter().copied())
+                        .collect()
+                }),
+                ("acceleration", "Acceleration (m/s²)", |t| {
+                    t.x_m.iter().copied().zip(t.accel.iter().copied()).collect()
+                }),
             ];
             for (what, y_label, points) in quantities {
-                let mut series = vec![Series { label: "original".into(), color: RGBColor(214, 39, 40), points: points(&original), dashed: false, width: 3 }];
+                let mut series = vec![Series {
+                    label: "original".into(),
+                    color: RGBColor(214, 39, 40),
+                    points: points(&original),
+                    dashed: false,
+                    width: 3,
+                }];
                 for (k, (_, _, t)) in disturbed.iter().enumerate() {
                     series.push(Series {
-                        label: if k == 0 { "disturbed".into() } else { String::new() },
+                        label: if k == 0 {
+                            "disturbed".into()
+                        } else {
+                            String::new()
+                        },
                         color: RGBColor(31, 119, 180),
                         points: points(t),
                         dashed: true,
                         width: 1,
                     });
                 }
-                panels.push(Panel::Lines { title: format!("{title}: {what}"), x_label: "Position (m)".into(), y_label: y_label.into(), series, bands: Vec::new(), legend: if what == "speed" { Corner::LowerMiddle } else { Corner::LowerLeft } });
+                panels.push(Panel::Lines {
+                    title: format!("{title}: {what}"),
+                    x_label: "Position (m)".into(),
+                    y_label: y_label.into(),
+                    series,
+                    bands: Vec::new(),
+                    legend: if what == "speed" {
+                        Corner::LowerMiddle
+                    } else {
+                        Corner::LowerLeft
+                    },
+                });
                 let base: Vec<f64> = points(&original).into_iter().map(|p| p.1).collect();
                 let mut by_delta: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
                 for (e, d, t) in &disturbed {
                     let seq: Vec<f64> = points(t).into_iter().map(|p| p.1).collect();
                     if let Some(r) = pcc(&base, &seq) {
-                        by_delta.entry(format!("δr = {d:.1}")).or_default().push((*e, r));
+                        by_delta
+                            .entry(format!("δr = {d:.1}"))
+                            .or_default()
+                            .push((*e, r));
                     }
                 }
                 let series = by_delta
@@ -930,15 +1083,30 @@ pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
                     .enumerate()
                     .map(|(i, (l, mut pts))| {
                         pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-                        Series { label: l, color: color(i), points: pts, dashed: false, width: 2 }
+                        Series {
+                            label: l,
+                            color: color(i),
+                            points: pts,
+                            dashed: false,
+                            width: 2,
+                        }
                     })
                     .collect();
-                panels.push(Panel::Lines { title: format!("{title}: PCC of {what}"), x_label: "εr (disturbance probability)".into(), y_label: "PCC with the original".into(), series, bands: Vec::new(), legend: Corner::LowerLeft });
+                panels.push(Panel::Lines {
+                    title: format!("{title}: PCC of {what}"),
+                    x_label: "εr (disturbance probability)".into(),
+                    y_label: "PCC with the original".into(),
+                    series,
+                    bands: Vec::new(),
+                    legend: Corner::LowerLeft,
+                });
             }
         }
     }
     if panels.is_empty() {
-        return Ok(Err("no robustness cell has an original run (epsilon_r = 0)".into()));
+        return Ok(Err(
+            "no robustness cell has an original run (epsilon_r = 0)".into(),
+        ));
     }
     Ok(Ok((panels, 2)))
 }
@@ -957,15 +1125,36 @@ pub fn additional_learner(data: &Results) -> Result<Figure, ReportError> {
     let mut panels = Vec::new();
     for section in sorted_sections(&abl) {
         for (lab, algo, variant) in labelled_variants(&abl) {
-            let rows = filter_eq(&abl, &[("section", &section), ("algo", &algo), ("variant", &variant)])?;
-            let learners = if has_learner { distinct(&rows, "learner") } else { vec![String::new()] };
+            let rows = filter_eq(
+                &abl,
+                &[
+                    ("section", &section),
+                    ("algo", &algo),
+                    ("variant", &variant),
+                ],
+            )?;
+            let learners = if has_learner {
+                distinct(&rows, "learner")
+            } else {
+                vec![String::new()]
+            };
             let mut series = Vec::new();
             let mut limit = None;
             for (i, learner) in learners.iter().enumerate() {
-                let cell = if has_learner { filter_eq(&rows, &[("learner", learner)])? } else { rows.clone() };
-                let Some(t) = first_trace(&cell)? else { continue };
+                let cell = if has_learner {
+                    filter_eq(&rows, &[("learner", learner)])?
+                } else {
+                    rows.clone()
+                };
+                let Some(t) = first_trace(&cell)? else {
+                    continue;
+                };
                 limit.get_or_insert_with(|| limit_series(&t));
-                let name = if has_learner { learner.clone() } else { lab.clone() };
+                let name = if has_learner {
+                    learner.clone()
+                } else {
+                    lab.clone()
+                };
                 series.push(speed_series(name, color(i), &t));
             }
             if series.is_empty() {

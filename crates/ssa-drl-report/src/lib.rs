@@ -108,6 +108,8 @@ pub enum Outcome {
 /// Loads `results` and writes every table and figure the data allows.
 pub fn report(results: &Path, options: &Options) -> Result<Summary, ReportError> {
     let data = Results::load(results)?;
+    table::remove_leftovers(&options.tables_dir)?;
+    table::remove_leftovers(&options.figures_dir)?;
     let mut summary = Summary::default();
     let mut record = |name: &str, outcome: Outcome| match outcome {
         Outcome::Written(files) => summary.written.extend(files),

@@ -51,7 +51,7 @@ const FLOAT_KEYS: [&str; 2] = ["epsilon_r", "delta_r"];
 
 impl Results {
     pub fn load(root: &Path) -> Result<Results, ReportError> {
-        let mut files: BTreeMap<String, Vec<(PathBuf, Vec<(String, String)>)>> = BTreeMap::new();
+        let mut files: BTreeMap<String, Vec<(PathBuf, Partitions)>> = BTreeMap::new();
         let mut cells = Vec::new();
         walk(root, &mut Vec::new(), &mut files, &mut cells)?;
         if files.is_empty() && cells.is_empty() {

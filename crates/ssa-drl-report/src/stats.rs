@@ -45,7 +45,13 @@ pub fn five_numbers(values: &[f64]) -> Option<[f64; 5]> {
         let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
         sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
     };
-    Some([sorted[0], q(0.25), q(0.5), q(0.75), sorted[sorted.len() - 1]])
+    Some([
+        sorted[0],
+        q(0.25),
+        q(0.5),
+        q(0.75),
+        sorted[sorted.len() - 1],
+    ])
 }
 
 /// Pearson correlation coefficient of two sequences over their common length. None when fewer

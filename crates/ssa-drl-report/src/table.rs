@@ -45,8 +45,15 @@ impl Table {
 
     pub fn to_latex(&self) -> String {
         let mut out = String::from("\\begin{table*}[htbp]\n\\centering\n");
-        out += &format!("\\caption{{{}}}\n\\label{{{}}}\n", latex(&self.caption), self.name);
-        out += &format!("\\begin{{tabular}}{{{}}}\n\\hline\n", "c".repeat(self.header.len()));
+        out += &format!(
+            "\\caption{{{}}}\n\\label{{{}}}\n",
+            latex(&self.caption),
+            self.name
+        );
+        out += &format!(
+            "\\begin{{tabular}}{{{}}}\n\\hline\n",
+            "c".repeat(self.header.len())
+        );
         let line = |cells: &[String]| {
             let cells: Vec<String> = cells.iter().map(|c| latex(c)).collect();
             format!("{} \\\\\n", cells.join(" & "))
@@ -131,9 +138,43 @@ pub(crate) fn write_atomic(path: &Path, text: &str) -> Result<(), ReportError> {
     if let Some(dir) = path.parent() {
         fs::create_dir_all(dir).map_err(io("creating its directory"))?;
     }
-    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
+    let tmp = tmp_path(path);
     fs::write(&tmp, text).map_err(io("writing"))?;
     fs::rename(&tmp, path).map_err(io("renaming into place"))
+}
+
+/// Marks a report's temporary files; a killed report leaves one, [`remove_leftovers`] clears it.
+const TMP_MARKER: &str = ".tmp-";
+
+/// `<stem>.tmp-<pid>.<ext>`: the extension stays (the PNG encoder picks the format by it).
+pub(crate) fn tmp_path(path: &Path) -> PathBuf {
+    let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+    let name = match path.extension() {
+        Some(ext) => format!(
+            "{stem}{TMP_MARKER}{}.{}",
+            std::process::id(),
+            ext.to_string_lossy()
+        ),
+        None => format!("{stem}{TMP_MARKER}{}", std::process::id()),
+    };
+    path.with_file_name(name)
+}
+
+/// Removes temporary files a killed report left in `dir` (only ours: with the marker).
+pub(crate) fn remove_leftovers(dir: &Path) -> Result<(), ReportError> {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        if entry.file_name().to_string_lossy().contains(TMP_MARKER) {
+            fs::remove_file(entry.path()).map_err(|source| ReportError::Io {
+                file: entry.path(),
+                action: "removing a leftover temporary file",
+                source,
+            })?;
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

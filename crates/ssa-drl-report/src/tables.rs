@@ -108,7 +108,12 @@ struct Stats {
 }
 
 impl Stats {
-    fn new(df: &DataFrame, keys: &[&str], values: &[&str], what: &str) -> Result<Stats, ReportError> {
+    fn new(
+        df: &DataFrame,
+        keys: &[&str],
+        values: &[&str],
+        what: &str,
+    ) -> Result<Stats, ReportError> {
         let g = group_stats(df, keys, values, what)?;
         let key_cols: Vec<Vec<String>> = keys
             .iter()
@@ -130,10 +135,7 @@ impl Stats {
         let mut rows = BTreeMap::new();
         for i in 0..g.height() {
             let key: Vec<String> = key_cols.iter().map(|c| c[i].clone()).collect();
-            let vals = value_cols
-                .iter()
-                .map(|(n, v)| (n.clone(), v[i]))
-                .collect();
+            let vals = value_cols.iter().map(|(n, v)| (n.clone(), v[i])).collect();
             rows.insert(key, vals);
         }
         Ok(Stats { rows })
@@ -186,7 +188,10 @@ fn algo_variants(df: &DataFrame) -> Vec<(String, String)> {
 }
 
 fn sections(df: &DataFrame) -> Vec<String> {
-    let set: BTreeSet<String> = strs(df, "section").unwrap_or_default().into_iter().collect();
+    let set: BTreeSet<String> = strs(df, "section")
+        .unwrap_or_default()
+        .into_iter()
+        .collect();
     let mut v: Vec<String> = set.into_iter().collect();
     v.sort_by_key(|s| section_order(s));
     v
@@ -207,8 +212,16 @@ pub fn table4(data: &Results, refs: &[SectionRef]) -> Result<Result<Table, Strin
         "table4",
     )?;
     let all = algo_variants(&df);
-    let optimal: Vec<_> = all.iter().filter(|(a, _)| a == "optimal").cloned().collect();
-    let algos: Vec<_> = all.iter().filter(|(a, _)| a != "optimal").cloned().collect();
+    let optimal: Vec<_> = all
+        .iter()
+        .filter(|(a, _)| a == "optimal")
+        .cloned()
+        .collect();
+    let algos: Vec<_> = all
+        .iter()
+        .filter(|(a, _)| a != "optimal")
+        .cloned()
+        .collect();
     let labels: Vec<String> = algos.iter().map(|(a, v)| label(a, v)).collect();
     let has_refs = !refs.is_empty();
     let mut header = vec!["Section".to_string(), "Direction".to_string()];
@@ -220,7 +233,11 @@ pub fn table4(data: &Results, refs: &[SectionRef]) -> Result<Result<Table, Strin
     if has_refs {
         header.push("Energy (kWh)".into());
     }
-    header.extend(labels.iter().map(|l| format!("Simulation energy (kWh) {l}")));
+    header.extend(
+        labels
+            .iter()
+            .map(|l| format!("Simulation energy (kWh) {l}")),
+    );
     if !optimal.is_empty() {
         header.push("Optimal energy (kWh)".into());
     }
@@ -319,9 +336,10 @@ pub fn tablecompare(data: &Results) -> Result<Result<Table, String>, ReportError
                 any |= ssa.is_some() || sh.is_some();
                 row.push(fmt2(ssa));
                 row.push(fmt2(sh));
-                row.push(fmt2(ssa.zip(sh).and_then(|(s, h)| {
-                    crate::stats::decline_percent(s, h)
-                })));
+                row.push(fmt2(
+                    ssa.zip(sh)
+                        .and_then(|(s, h)| crate::stats::decline_percent(s, h)),
+                ));
             }
             if any {
                 table.rows.push(row);
@@ -337,7 +355,9 @@ pub fn tablecompare(data: &Results) -> Result<Result<Table, String>, ReportError
 /// distance steps an episode took there.
 pub fn table5(data: &Results) -> Result<Result<Table, String>, ReportError> {
     let Some(df) = execution_episodes(data, "transfer")? else {
-        return Ok(Err("no execution episodes of the transfer experiment".into()));
+        return Ok(Err(
+            "no execution episodes of the transfer experiment".into()
+        ));
     };
     let mut keys = vec!["section", "algo", "variant"];
     let has_source = df.schema().contains("source_section");
@@ -347,7 +367,12 @@ pub fn table5(data: &Results) -> Result<Result<Table, String>, ReportError> {
     let stats = Stats::new(
         &df,
         &keys,
-        &["running_time_s", "energy_traction_kwh", "interventions", "steps"],
+        &[
+            "running_time_s",
+            "energy_traction_kwh",
+            "interventions",
+            "steps",
+        ],
         "table5",
     )?;
     let mut table = Table::new(

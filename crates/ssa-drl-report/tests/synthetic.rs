@@ -90,7 +90,10 @@ impl Cell<'_> {
             .zip(&episode)
             .map(|(p, &e)| interventions(v, p, e, self.seed))
             .collect();
-        let time: Vec<f64> = episode.iter().map(|&e| running_time(v, e, self.seed)).collect();
+        let time: Vec<f64> = episode
+            .iter()
+            .map(|&e| running_time(v, e, self.seed))
+            .collect();
         let en: Vec<f64> = episode.iter().map(|&e| energy(v, e)).collect();
         let ret: Vec<f64> = phase
             .iter()
@@ -129,7 +132,10 @@ impl Cell<'_> {
         write(&dir, "timings", timings);
         fs::write(
             dir.join("_cell.toml"),
-            format!("key = \"{}\"\nstatus = \"done\"\nversion = \"0.1.0\"\n", "ab".repeat(32)),
+            format!(
+                "key = \"{}\"\nstatus = \"done\"\nversion = \"0.1.0\"\n",
+                "ab".repeat(32)
+            ),
         )
         .unwrap();
     }
@@ -150,7 +156,11 @@ impl Cell<'_> {
             "ssa" => 1.0,
             "shield" => 0.95,
             _ => 0.9,
-        } * self.extra.iter().find(|(k, _)| *k == "learner").map_or(1.0, |(_, v)| 0.8 + v.len() as f64 * 0.03);
+        } * self
+            .extra
+            .iter()
+            .find(|(k, _)| *k == "learner")
+            .map_or(1.0, |(_, v)| 0.8 + v.len() as f64 * 0.03);
         let (mut phase, mut episode, mut step) = (Vec::new(), Vec::new(), Vec::new());
         let (mut xs, mut xe, mut vs, mut ve, mut vkmh) = (vec![], vec![], vec![], vec![], vec![]);
         let (mut action, mut accel, mut limit, mut sup) = (vec![], vec![], vec![], vec![]);
@@ -177,7 +187,9 @@ impl Cell<'_> {
                 let l = if k < 20 { 80.0 } else { 60.0 };
                 limit.push(if k + 1 == STEPS { 0.0 } else { l });
                 sup.push(l - 5.0);
-                get_t.push(1e-5 * (1 + k % 3) as f64 * if self.variant == "ssa" { 10.0 } else { 1.0 });
+                get_t.push(
+                    1e-5 * (1 + k % 3) as f64 * if self.variant == "ssa" { 10.0 } else { 1.0 },
+                );
                 trans_t.push(2e-6 * (1 + k % 2) as f64);
             }
         }
@@ -197,17 +209,33 @@ impl Cell<'_> {
         .unwrap();
         if optional {
             if self.variant == "shield" || self.variant == "ssa" {
-                df.with_column(Column::new("supervision_kmh".into(), sup)).unwrap();
+                df.with_column(Column::new("supervision_kmh".into(), sup))
+                    .unwrap();
             }
-            df.with_column(Column::new("get_action_time_s".into(), get_t)).unwrap();
-            df.with_column(Column::new("transition_time_s".into(), trans_t)).unwrap();
+            df.with_column(Column::new("get_action_time_s".into(), get_t))
+                .unwrap();
+            df.with_column(Column::new("transition_time_s".into(), trans_t))
+                .unwrap();
         }
         df
     }
 }
 
-fn cell<'a>(experiment: &'a str, algo: &'a str, variant: &'a str, section: &'a str, seed: u64) -> Cell<'a> {
-    Cell { experiment, algo, variant, section, seed, extra: Vec::new() }
+fn cell<'a>(
+    experiment: &'a str,
+    algo: &'a str,
+    variant: &'a str,
+    section: &'a str,
+    seed: u64,
+) -> Cell<'a> {
+    Cell {
+        experiment,
+        algo,
+        variant,
+        section,
+        seed,
+        extra: Vec::new(),
+    }
 }
 
 /// Builds the whole synthetic tree under `root`.
@@ -225,7 +253,13 @@ fn synthetic_tree(root: &Path) {
         cell("transfer", "ddpg", "ssa", section, 1).write(root, 0, false);
         cell("transfer", "constant:1", "none", section, 1).write(root, 0, false);
     }
-    for (eps, delta) in [("0", "0"), ("0.1", "0.1"), ("0.3", "0.1"), ("0.1", "0.5"), ("0.3", "0.5")] {
+    for (eps, delta) in [
+        ("0", "0"),
+        ("0.1", "0.1"),
+        ("0.3", "0.1"),
+        ("0.1", "0.5"),
+        ("0.3", "0.5"),
+    ] {
         let mut c = cell("robustness", "ddpg", "ssa", "up-1", 1);
         c.extra = vec![("epsilon_r", eps.into()), ("delta_r", delta.into())];
         c.write(root, 0, false);
@@ -264,7 +298,10 @@ fn csv_row(file: &Path, first_cells: &[&str]) -> Vec<(String, String)> {
             first_cells.iter().enumerate().all(|(i, c)| cells[i] == *c)
         })
         .unwrap_or_else(|| panic!("no row {first_cells:?} in {}:\n{text}", file.display()));
-    header.into_iter().zip(row.split(',').map(String::from)).collect()
+    header
+        .into_iter()
+        .zip(row.split(',').map(String::from))
+        .collect()
 }
 
 fn get(row: &[(String, String)], column: &str) -> String {
@@ -291,18 +328,35 @@ fn every_table_and_figure_from_a_synthetic_tree() {
     let summary = report(&root, &options).unwrap();
     assert!(summary.skipped.is_empty(), "{:?}", summary.skipped);
 
-    for stem in ["speedprofile", "rewardcurve", "protectcountsbox", "protectcounts", "time_distribution", "robustness", "adexp"] {
+    for stem in [
+        "speedprofile",
+        "rewardcurve",
+        "protectcountsbox",
+        "protectcounts",
+        "time_distribution",
+        "robustness",
+        "adexp",
+    ] {
         let png = options.figures_dir.join(format!("{stem}.png"));
         let svg = options.figures_dir.join(format!("{stem}.svg"));
         let (w, h) = png_size(&png);
         assert!(w >= 640 && h >= 460, "{stem}: {w}x{h}");
-        assert!(fs::metadata(&png).unwrap().len() > 20_000, "{stem}.png is nearly empty");
+        assert!(
+            fs::metadata(&png).unwrap().len() > 20_000,
+            "{stem}.png is nearly empty"
+        );
         let svg_text = fs::read_to_string(&svg).unwrap();
-        assert!(svg_text.len() > 5_000 && svg_text.contains("<text"), "{stem}.svg");
+        assert!(
+            svg_text.len() > 5_000 && svg_text.contains("<text"),
+            "{stem}.svg"
+        );
     }
     for table in ["table4", "tablecompare", "table5", "cells"] {
         for ext in ["md", "tex", "csv"] {
-            assert!(options.tables_dir.join(format!("{table}.{ext}")).is_file(), "{table}.{ext}");
+            assert!(
+                options.tables_dir.join(format!("{table}.{ext}")).is_file(),
+                "{table}.{ext}"
+            );
         }
     }
 
@@ -311,17 +365,42 @@ fn every_table_and_figure_from_a_synthetic_tree() {
         .iter()
         .flat_map(|&s| (0..EXECUTION).map(move |e| running_time("ssa", e, s)))
         .collect();
-    let energies: Vec<f64> = [1u64, 2].iter().flat_map(|_| (0..EXECUTION).map(|e| energy("ssa", e))).collect();
+    let energies: Vec<f64> = [1u64, 2]
+        .iter()
+        .flat_map(|_| (0..EXECUTION).map(|e| energy("ssa", e)))
+        .collect();
     let row = csv_row(&options.tables_dir.join("table4.csv"), &["1", "Up"]);
     assert_eq!(get(&row, "Time (s)"), "86.00");
     assert_eq!(get(&row, "Minimum time (s)"), "80.25");
     assert_eq!(get(&row, "Energy (kWh)"), "51.56");
-    assert_eq!(get(&row, "Simulation time (s) SSA-SAC"), format!("{:.2} ± {:.2}", mean(&times), std(&times)));
-    assert_eq!(get(&row, "Simulation energy (kWh) SSA-SAC"), format!("{:.2} ± {:.2}", mean(&energies), std(&energies)));
-    assert_eq!(get(&row, "Optimal energy (kWh)"), format!("{:.2}", mean(&(0..EXECUTION).map(|e| energy("none", e)).collect::<Vec<_>>())));
+    assert_eq!(
+        get(&row, "Simulation time (s) SSA-SAC"),
+        format!("{:.2} ± {:.2}", mean(&times), std(&times))
+    );
+    assert_eq!(
+        get(&row, "Simulation energy (kWh) SSA-SAC"),
+        format!("{:.2} ± {:.2}", mean(&energies), std(&energies))
+    );
+    assert_eq!(
+        get(&row, "Optimal energy (kWh)"),
+        format!(
+            "{:.2}",
+            mean(
+                &(0..EXECUTION)
+                    .map(|e| energy("none", e))
+                    .collect::<Vec<_>>()
+            )
+        )
+    );
     assert_eq!(get(&row, "Overspeed counts SSA-SAC"), "0");
     // A section without reference values shows a dash there.
-    assert_eq!(get(&csv_row(&options.tables_dir.join("table4.csv"), &["1", "Down"]), "Time (s)"), "—");
+    assert_eq!(
+        get(
+            &csv_row(&options.tables_dir.join("table4.csv"), &["1", "Down"]),
+            "Time (s)"
+        ),
+        "—"
+    );
 
     // tablecompare, section 1 down, training: mean interventions and the paper's comparison.
     let protect = |variant: &str, phase: &str, n: u32| {
@@ -331,18 +410,33 @@ fn every_table_and_figure_from_a_synthetic_tree() {
             .collect();
         mean(&v)
     };
-    for (phase, process, n) in [("training", "Train", TRAINING), ("execution", "Execution", EXECUTION)] {
+    for (phase, process, n) in [
+        ("training", "Train", TRAINING),
+        ("execution", "Execution", EXECUTION),
+    ] {
         let (ssa, sh) = (protect("ssa", phase, n), protect("shield", phase, n));
-        let row = csv_row(&options.tables_dir.join("tablecompare.csv"), &["1", "Down", process]);
+        let row = csv_row(
+            &options.tables_dir.join("tablecompare.csv"),
+            &["1", "Down", process],
+        );
         assert_eq!(get(&row, "SSA-SAC protect times"), format!("{ssa:.2}"));
         assert_eq!(get(&row, "Sh-SAC protect times"), format!("{sh:.2}"));
-        assert_eq!(get(&row, "SAC comparison (%)"), format!("{:.2}", ((ssa - sh) / sh).abs() * 100.0));
+        assert_eq!(
+            get(&row, "SAC comparison (%)"),
+            format!("{:.2}", ((ssa - sh) / sh).abs() * 100.0)
+        );
     }
 
     // table5, section 2 down: the deployed actor, its protect counts and the noise test.
     let row = csv_row(&options.tables_dir.join("table5.csv"), &["2", "Down"]);
     assert_eq!(get(&row, "Actor"), "up-8 (SSA-DDPG)");
-    let exec = |variant: &str| mean(&(0..EXECUTION).map(|e| interventions(variant, "execution", e, 1) as f64).collect::<Vec<_>>());
+    let exec = |variant: &str| {
+        mean(
+            &(0..EXECUTION)
+                .map(|e| interventions(variant, "execution", e, 1) as f64)
+                .collect::<Vec<_>>(),
+        )
+    };
     assert_eq!(get(&row, "Protect counts"), format!("{:.2}", exec("ssa")));
     assert_eq!(get(&row, "Noise test"), format!("{:.2}", exec("none")));
     assert_eq!(get(&row, "Maximum step"), STEPS.to_string());
@@ -350,7 +444,14 @@ fn every_table_and_figure_from_a_synthetic_tree() {
     // cells: one row per cell folder, wall time = training + execution wall time.
     let cells = fs::read_to_string(options.tables_dir.join("cells.csv")).unwrap();
     assert_eq!(cells.lines().count(), 1 + 3 * (2 * 4 + 1) + 4 + 5 + 4);
-    assert!(cells.lines().nth(1).unwrap().ends_with(",done,abababababab,0.750"), "{cells}");
+    assert!(
+        cells
+            .lines()
+            .nth(1)
+            .unwrap()
+            .ends_with(",done,abababababab,0.750"),
+        "{cells}"
+    );
     eprintln!("synthetic report in {}", dir.display());
 }
 
@@ -361,10 +462,25 @@ fn absent_kinds_are_skipped_with_a_note() {
     cell("basic", "flat-out", "none", "up-3", 1).write(&root, 0, false);
     let summary = report(&root, &Options::for_results(&root)).unwrap();
     let skipped = summary.skipped.join("\n");
-    for name in ["tablecompare", "table5", "rewardcurve", "protectcountsbox", "protectcounts", "time_distribution", "robustness", "adexp"] {
-        assert!(skipped.contains(&format!("{name}: skipped: ")), "{name} not skipped:\n{skipped}");
+    for name in [
+        "tablecompare",
+        "table5",
+        "rewardcurve",
+        "protectcountsbox",
+        "protectcounts",
+        "time_distribution",
+        "robustness",
+        "adexp",
+    ] {
+        assert!(
+            skipped.contains(&format!("{name}: skipped: ")),
+            "{name} not skipped:\n{skipped}"
+        );
     }
-    assert!(summary.written.iter().any(|p| p.ends_with("speedprofile.png")));
+    assert!(summary
+        .written
+        .iter()
+        .any(|p| p.ends_with("speedprofile.png")));
     assert!(summary.written.iter().any(|p| p.ends_with("table4.md")));
     assert!(matches!(
         report(&dir.join("nothing"), &Options::for_results(&root)),
