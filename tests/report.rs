@@ -16,6 +16,7 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::{Float64Type, Int32Type};
 use pipeline_support::*;
 use ssa_drl::results::{write_parquet_atomic, write_text_atomic, Columns};
+use ssa_drl_report::inspect;
 
 const FIGURES: [&str; 7] = [
     "speedprofile",
@@ -26,14 +27,6 @@ const FIGURES: [&str; 7] = [
     "robustness",
     "adexp",
 ];
-
-/// Width and height of a PNG (IHDR chunk).
-fn png_size(path: &Path) -> (u32, u32) {
-    let bytes = fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert_eq!(&bytes[1..4], b"PNG", "{}", path.display());
-    let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
-    (be(16), be(20))
-}
 
 /// The figure exists as PNG (at least one 640 x 460 panel, not blank) and SVG (with text).
 fn assert_figure(dir: &Path, stem: &str) {
@@ -46,31 +39,6 @@ fn assert_figure(dir: &Path, stem: &str) {
     );
     let svg = fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
     assert!(svg.len() > 5_000 && svg.contains("<text"), "{stem}.svg");
-}
-
-/// The CSV row whose first cells are `first`, as (header, value) pairs.
-fn csv_row(file: &Path, first: &[&str]) -> Vec<(String, String)> {
-    let text = fs::read_to_string(file).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    let row = lines
-        .find(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            first.iter().enumerate().all(|(i, c)| cells[i] == *c)
-        })
-        .unwrap_or_else(|| panic!("no row {first:?} in {}:\n{text}", file.display()));
-    header
-        .into_iter()
-        .zip(row.split(',').map(String::from))
-        .collect()
-}
-
-fn get(row: &[(String, String)], column: &str) -> String {
-    row.iter()
-        .find(|(h, _)| h == column)
-        .unwrap_or_else(|| panic!("no column {column} in {row:?}"))
-        .1
-        .clone()
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -436,4 +404,21 @@ fn every_figure_and_table_from_a_synthetic_tree() {
             .all(|l| l.starts_with("experiment") || l.ends_with(",done,0123456789ab,0.625")),
         "{cells}"
     );
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    inspect::png_size(path).unwrap_or_else(|| panic!("{} is not a PNG", path.display()))
+}
+
+fn csv_row(file: &Path, first: &[&str]) -> Vec<(String, String)> {
+    inspect::csv_row(file, first).unwrap_or_else(|| {
+        let text = fs::read_to_string(file).unwrap_or_default();
+        panic!("no row {first:?} in {}:\n{text}", file.display())
+    })
+}
+
+fn get(row: &[(String, String)], column: &str) -> String {
+    inspect::value(row, column)
+        .unwrap_or_else(|| panic!("no column {column} in {row:?}"))
+        .to_string()
 }

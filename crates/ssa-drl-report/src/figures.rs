@@ -28,7 +28,7 @@ use polars::prelude::DataFrame;
 use crate::load::{f64s, filter_eq, strs};
 use crate::stats::{five_numbers, mean_std, moving_average, pcc, REWARD_WINDOW};
 use crate::table::tmp_path;
-use crate::tables::{label, section_order};
+use crate::tables::{label, sections};
 use crate::{Outcome, ReportError, Results};
 
 const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
@@ -521,16 +521,6 @@ fn section_title(id: &str) -> String {
     }
 }
 
-fn sorted_sections(df: &DataFrame) -> Vec<String> {
-    let set: BTreeSet<String> = strs(df, "section")
-        .unwrap_or_default()
-        .into_iter()
-        .collect();
-    let mut v: Vec<String> = set.into_iter().collect();
-    v.sort_by_key(|s| section_order(s));
-    v
-}
-
 /// Distinct values of a column (as strings), sorted.
 fn distinct(df: &DataFrame, name: &str) -> Vec<String> {
     let set: BTreeSet<String> = strs(df, name).unwrap_or_default().into_iter().collect();
@@ -658,19 +648,32 @@ fn speed_series(label: String, color: RGBColor, t: &Trace) -> Series {
     }
 }
 
-/// `fig:speedprofile`: per section of the basic experiment, the first execution episode of
-/// every algorithm variant against the static limit (and the supervision curve when recorded).
-pub fn speed_profiles(data: &Results) -> Result<Figure, ReportError> {
+/// Execution steps of one experiment, or why there are none.
+fn execution_steps(
+    data: &Results,
+    experiment: &str,
+) -> Result<Result<DataFrame, String>, ReportError> {
     let Some(steps) = &data.steps else {
         return Ok(Err("no steps table".into()));
     };
-    let basic = filter_eq(steps, &[("experiment", "basic"), ("phase", "execution")])?;
-    if basic.height() == 0 {
-        return Ok(Err("no execution steps of the basic experiment".into()));
-    }
+    let df = filter_eq(steps, &[("experiment", experiment), ("phase", "execution")])?;
+    Ok(if df.height() == 0 {
+        Err(format!("no execution steps of the {experiment} experiment"))
+    } else {
+        Ok(df)
+    })
+}
+
+/// `fig:speedprofile`: per section of the basic experiment, the first execution episode of
+/// every algorithm variant against the static limit (and the supervision curve when recorded).
+pub fn speed_profiles(data: &Results) -> Result<Figure, ReportError> {
+    let basic = match execution_steps(data, "basic")? {
+        Ok(df) => df,
+        Err(why) => return Ok(Err(why)),
+    };
     let variants = labelled_variants(&basic);
     let mut panels = Vec::new();
-    for section in sorted_sections(&basic) {
+    for section in sections(&basic) {
         let mut series = Vec::new();
         let mut limit = None;
         let mut supervision = None;
@@ -728,7 +731,7 @@ pub fn reward_curves(data: &Results) -> Result<Figure, ReportError> {
     }
     let variants = labelled_variants(&training);
     let mut panels = Vec::new();
-    for section in sorted_sections(&training) {
+    for section in sections(&training) {
         let mut series = Vec::new();
         let mut bands = Vec::new();
         for (i, (lab, algo, variant)) in variants.iter().enumerate() {
@@ -838,7 +841,7 @@ fn protect_panels(data: &Results, bars: bool) -> Result<Figure, ReportError> {
         for (phase, process) in [("training", "training"), ("execution", "execution")] {
             for dir in ["up", "down"] {
                 let rows = filter_eq(&basic, &[("algo", algo), ("phase", phase)])?;
-                let sections: Vec<String> = sorted_sections(&rows)
+                let sections: Vec<String> = sections(&rows)
                     .into_iter()
                     .filter(|s| s.starts_with(&format!("{dir}-")))
                     .collect();
@@ -921,20 +924,20 @@ pub fn time_histogram(times: &[f64]) -> Vec<f64> {
 /// `fig:time_distribution`: per algorithm variant, the distribution of get-action and
 /// state-transition times per section (execution steps), as a heatmap of percentages.
 pub fn time_distribution(data: &Results) -> Result<Figure, ReportError> {
-    let Some(steps) = &data.steps else {
-        return Ok(Err("no steps table".into()));
+    let exec = match execution_steps(data, "basic")? {
+        Ok(df) => df,
+        Err(why) => return Ok(Err(why)),
     };
     let cols = ["get_action_time_s", "transition_time_s"];
-    if cols.iter().any(|c| !steps.schema().contains(c)) {
+    if cols.iter().any(|c| !exec.schema().contains(c)) {
         return Ok(Err(
             "the steps have no per-step get_action_time_s / transition_time_s columns".into(),
         ));
     }
-    let exec = filter_eq(steps, &[("experiment", "basic"), ("phase", "execution")])?;
     let mut panels = Vec::new();
     for (lab, algo, variant) in labelled_variants(&exec) {
         let rows = filter_eq(&exec, &[("algo", &algo), ("variant", &variant)])?;
-        let sections = sorted_sections(&rows);
+        let sections = sections(&rows);
         for (column, what) in cols.iter().zip(["get action", "state transition"]) {
             let mut percent = Vec::new();
             for s in &sections {
@@ -966,23 +969,17 @@ pub fn time_distribution(data: &Results) -> Result<Figure, ReportError> {
 /// original (epsilon_r = 0) and disturbed speed, action and acceleration curves, and the PCC of
 /// each disturbed sequence against the original as a function of epsilon_r, one line per delta_r.
 pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
-    let Some(steps) = &data.steps else {
-        return Ok(Err("no steps table".into()));
+    let rob = match execution_steps(data, "robustness")? {
+        Ok(df) => df,
+        Err(why) => return Ok(Err(why)),
     };
-    let rob = filter_eq(
-        steps,
-        &[("experiment", "robustness"), ("phase", "execution")],
-    )?;
-    if rob.height() == 0 {
-        return Ok(Err("no execution steps of the robustness experiment".into()));
-    }
     if !rob.schema().contains("epsilon_r") || !rob.schema().contains("delta_r") {
         return Ok(Err(
             "the robustness steps have no epsilon_r / delta_r (partition or column)".into(),
         ));
     }
     let mut panels = Vec::new();
-    for section in sorted_sections(&rob) {
+    for section in sections(&rob) {
         for (lab, algo, variant) in labelled_variants(&rob) {
             let rows = filter_eq(
                 &rob,
@@ -1114,16 +1111,13 @@ pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
 /// `fig:Adexp`: speed profiles of the ablation experiment, one line per additional-learner
 /// structure (`learner` partition or column; the algorithm variant where it is absent).
 pub fn additional_learner(data: &Results) -> Result<Figure, ReportError> {
-    let Some(steps) = &data.steps else {
-        return Ok(Err("no steps table".into()));
+    let abl = match execution_steps(data, "ablation")? {
+        Ok(df) => df,
+        Err(why) => return Ok(Err(why)),
     };
-    let abl = filter_eq(steps, &[("experiment", "ablation"), ("phase", "execution")])?;
-    if abl.height() == 0 {
-        return Ok(Err("no execution steps of the ablation experiment".into()));
-    }
     let has_learner = abl.schema().contains("learner");
     let mut panels = Vec::new();
-    for section in sorted_sections(&abl) {
+    for section in sections(&abl) {
         for (lab, algo, variant) in labelled_variants(&abl) {
             let rows = filter_eq(
                 &abl,

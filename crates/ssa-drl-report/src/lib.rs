@@ -9,6 +9,7 @@
 //! experiment absent from the results are skipped with a one-line note, not an error.
 
 pub mod figures;
+pub mod inspect;
 mod load;
 pub mod stats;
 pub mod table;

@@ -187,7 +187,8 @@ fn algo_variants(df: &DataFrame) -> Vec<(String, String)> {
     set.into_iter().map(|(_, a, v)| (a, v)).collect()
 }
 
-fn sections(df: &DataFrame) -> Vec<String> {
+/// The sections in `df`, in paper order (section number, up before down).
+pub(crate) fn sections(df: &DataFrame) -> Vec<String> {
     let set: BTreeSet<String> = strs(df, "section")
         .unwrap_or_default()
         .into_iter()

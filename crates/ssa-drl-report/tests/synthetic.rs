@@ -7,6 +7,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
+use ssa_drl_report::inspect;
 use ssa_drl_report::{report, Options, SectionRef};
 
 const STEPS: usize = 30;
@@ -271,14 +272,6 @@ fn synthetic_tree(root: &Path) {
     }
 }
 
-/// Width and height of a PNG from its IHDR chunk.
-pub fn png_size(path: &Path) -> (u32, u32) {
-    let bytes = fs::read(path).unwrap();
-    assert_eq!(&bytes[1..4], b"PNG", "{} is not a PNG", path.display());
-    let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
-    (be(16), be(20))
-}
-
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
@@ -286,30 +279,6 @@ fn mean(v: &[f64]) -> f64 {
 fn std(v: &[f64]) -> f64 {
     let m = mean(v);
     (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
-}
-
-fn csv_row(file: &Path, first_cells: &[&str]) -> Vec<(String, String)> {
-    let text = fs::read_to_string(file).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    let row = lines
-        .find(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            first_cells.iter().enumerate().all(|(i, c)| cells[i] == *c)
-        })
-        .unwrap_or_else(|| panic!("no row {first_cells:?} in {}:\n{text}", file.display()));
-    header
-        .into_iter()
-        .zip(row.split(',').map(String::from))
-        .collect()
-}
-
-fn get(row: &[(String, String)], column: &str) -> String {
-    row.iter()
-        .find(|(h, _)| h == column)
-        .unwrap_or_else(|| panic!("no column {column} in {row:?}"))
-        .1
-        .clone()
 }
 
 #[test]
@@ -491,4 +460,21 @@ fn absent_kinds_are_skipped_with_a_note() {
         report(&dir.join("empty"), &Options::for_results(&root)),
         Err(ssa_drl_report::ReportError::Empty { .. })
     ));
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    inspect::png_size(path).unwrap_or_else(|| panic!("{} is not a PNG", path.display()))
+}
+
+fn csv_row(file: &Path, first: &[&str]) -> Vec<(String, String)> {
+    inspect::csv_row(file, first).unwrap_or_else(|| {
+        let text = fs::read_to_string(file).unwrap_or_default();
+        panic!("no row {first:?} in {}:\n{text}", file.display())
+    })
+}
+
+fn get(row: &[(String, String)], column: &str) -> String {
+    inspect::value(row, column)
+        .unwrap_or_else(|| panic!("no column {column} in {row:?}"))
+        .to_string()
 }
