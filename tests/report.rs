@@ -127,11 +127,8 @@ fn quick_pipeline_run_ends_with_its_report() {
         cell_text.starts_with(&format!("{:.2} ± ", mean(&energies))),
         "{cell_text}"
     );
-    let min_time: f64 = get(&row, "Minimum time (s)").parse().unwrap();
-    assert!(
-        min_time <= mean(&times) + 1.0,
-        "flat-out runs at about the minimum time"
-    );
+    let min_time = ssa_drl::reference::schedule_check(up3, line.vehicle()).min_running_time_s;
+    assert_eq!(get(&row, "Minimum time (s)"), format!("{min_time:.2}"));
     let cells = fs::read_to_string(tables.join("cells.csv")).unwrap();
     assert_eq!(
         cells.lines().filter(|l| l.contains(",done,")).count(),

@@ -284,6 +284,8 @@ where
         .build_cartesian_2d(x0..x1, y0..y1)?;
     chart
         .configure_mesh()
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
         .x_desc(x_label)
         .y_desc(y_label)
         .label_style((FAMILY, 14))
@@ -319,6 +321,12 @@ where
             .draw()?;
     }
     Ok(())
+}
+
+/// A tick label in the shortest exact spelling (80, 0.25, 0.9995), never "-0".
+fn tick(v: &f64) -> String {
+    let rounded = (v * 1e6).round() / 1e6;
+    format!("{}", if rounded == 0.0 { 0.0 } else { rounded })
 }
 
 /// Category axis: category i is centred on x = i; labels only at those integers.
@@ -375,6 +383,7 @@ where
         .disable_x_mesh()
         .x_labels(categories.len())
         .x_label_formatter(&fmt)
+        .y_label_formatter(&tick)
         .x_desc(x_label)
         .y_desc(y_label)
         .label_style((FAMILY, 14))
