@@ -657,6 +657,15 @@ fn speed_series(label: String, color: RGBColor, t: &Trace) -> Series {
     }
 }
 
+/// The figure, or `why` when no panel could be drawn.
+fn grid(panels: Vec<Panel>, cols: usize, why: &str) -> Figure {
+    if panels.is_empty() {
+        Err(why.to_string())
+    } else {
+        Ok((panels, cols))
+    }
+}
+
 /// Execution steps of one experiment, or why there are none.
 fn execution_steps(
     data: &Results,
@@ -889,10 +898,7 @@ fn protect_panels(data: &Results, bars: bool) -> Result<Figure, ReportError> {
             }
         }
     }
-    if panels.is_empty() {
-        return Ok(Err("no episodes of the shield or ssa variants".into()));
-    }
-    Ok(Ok((panels, 4)))
+    Ok(grid(panels, 4, "no episodes of the shield or ssa variants"))
 }
 
 /// `fig:protectcountsbox`: distributions of protect times per section (box: quartiles, line:
@@ -966,12 +972,11 @@ pub fn time_distribution(data: &Results) -> Result<Figure, ReportError> {
             });
         }
     }
-    if panels.is_empty() {
-        return Ok(Err(
-            "no recorded calculation times in the basic experiment's steps".into(),
-        ));
-    }
-    Ok(Ok((panels, 2)))
+    Ok(grid(
+        panels,
+        2,
+        "no recorded calculation times in the basic experiment's steps",
+    ))
 }
 
 /// `fig:robustnessv`: for each section and algorithm variant of the robustness experiment, the
@@ -1109,12 +1114,11 @@ pub fn robustness(data: &Results) -> Result<Figure, ReportError> {
             }
         }
     }
-    if panels.is_empty() {
-        return Ok(Err(
-            "no robustness cell has an original run (epsilon_r = 0)".into(),
-        ));
-    }
-    Ok(Ok((panels, 2)))
+    Ok(grid(
+        panels,
+        2,
+        "no robustness cell has an original run (epsilon_r = 0)",
+    ))
 }
 
 /// `fig:Adexp`: speed profiles of the ablation experiment, one line per additional-learner
