@@ -4,6 +4,7 @@
 mod line;
 mod optimal;
 mod plan;
+mod report;
 mod run;
 mod shield;
 mod simulate;
@@ -44,6 +45,8 @@ enum Command {
         #[command(subcommand)]
         command: shield::ShieldCommand,
     },
+    /// Rebuild the paper's tables and figures from a pipeline's Parquet results.
+    Report(report::ReportArgs),
     /// Micro-benchmarks: median and p99 per measurement (topics: env, shield, optimal, nn).
     Bench {
         /// What to measure.
@@ -87,6 +90,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Run(args) => run::run(args),
         Command::Plan(args) => plan::run(args),
         Command::Shield { command } => shield::run(command),
+        Command::Report(args) => report::run(args),
         Command::Bench { topic } => bench(&topic),
     }
 }
