@@ -24,6 +24,7 @@ pub mod results;
 pub mod reward;
 pub mod search;
 pub mod shield;
+pub mod ssa;
 pub mod training;
 pub mod trajectory;
 pub mod units;

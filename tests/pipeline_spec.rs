@@ -1,5 +1,5 @@
 //! Pipeline files: every rejected spec names the file, the key and the problem; the shipped
-//! pipelines validate (quick) or fail exactly because the agents are missing (paper).
+//! pipelines validate (quick, paper).
 
 use std::path::Path;
 
@@ -171,22 +171,16 @@ fn algorithms_must_be_known_valid_and_available() {
         "grid.algos[1]",
         "listed twice",
     );
-    rejects(
-        &with(algos, "[\"flat-out\", \"optimal\"]"),
-        "grid.algos[1]",
-        "`optimal` is not available in this build",
-    );
+    // Every algorithm of the grammar has a runner now: optimal, sac and ddpg validate.
+    parse(&with(algos, "[\"flat-out\", \"optimal\"]")).unwrap();
     for algo in ["sac", "ddpg"] {
         let text = with(algos, &format!("[\"{algo}\"]")).replacen(
             "seeds = [1, 2]",
             "variants = [\"ssa\"]\nseeds = [1, 2]",
             1,
         );
-        rejects(
-            &text,
-            "grid.algos[0]",
-            &format!("`{algo}` is not available in this build"),
-        );
+        let plan = parse(&text).unwrap();
+        assert!(plan.cells.iter().all(|c| c.config.algo.to_string() == algo));
     }
 }
 
@@ -311,27 +305,21 @@ fn env_overrides_are_checked_against_every_section() {
 fn quick_pipeline_is_valid() {
     let plan = Plan::load(Path::new("pipelines/quick.toml")).unwrap();
     assert_eq!(plan.name, "quick");
-    assert_eq!(plan.cells.len(), 4 * 3);
+    assert_eq!(plan.cells.len(), 2 * (2 * 3 + 2));
 }
 
 #[test]
-fn paper_pipeline_fails_only_because_the_agents_have_not_landed() {
-    let err = Plan::load(Path::new("pipelines/paper.toml"))
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.starts_with(
-            "pipelines/paper.toml: grid.algos[0]: `sac` is not available in this build: \
-             the SAC agent has not landed yet"
-        ),
-        "{err}"
-    );
-    // With the agents swapped for a runnable algorithm, the rest of the file is the full grid.
-    let text = std::fs::read_to_string("pipelines/paper.toml").unwrap();
-    let runnable = text
-        .replace("algos = [\"sac\", \"ddpg\"]", "algos = [\"flat-out\"]")
-        .replace("variants = [\"drl\", \"shield\", \"ssa\"]\n", "")
-        .replace("[budget.per_algo.ddpg]\nepisodes = 400\n", "");
-    let plan = Plan::parse(&runnable, Path::new("pipelines/paper.toml")).unwrap();
-    assert_eq!(plan.cells.len(), 16 * 5);
+fn paper_pipeline_is_the_full_grid() {
+    let plan = Plan::load(Path::new("pipelines/paper.toml")).unwrap();
+    // 16 section-directions x {SAC, DDPG} x {drl, shield, ssa} x 5 seeds.
+    assert_eq!(plan.cells.len(), 16 * 2 * 3 * 5);
+    for c in &plan.cells {
+        let want = if c.config.algo.to_string() == "ddpg" {
+            400
+        } else {
+            500
+        };
+        assert_eq!(c.config.training_episodes, want);
+        assert_eq!(c.config.execution_episodes, 10);
+    }
 }

@@ -240,6 +240,10 @@ fn critic_forward(
 }
 
 impl Agent for Ddpg {
+    fn actor_lr(&self) -> f32 {
+        self.config.actor_lr
+    }
+
     fn algorithm(&self) -> &'static str {
         "ddpg"
     }
@@ -271,6 +275,20 @@ impl Agent for Ddpg {
         (0..w)
             .map(|_| (mu + self.noise.peek(&mut self.rng)).clamp(-1.0, 1.0))
             .collect()
+    }
+
+    fn sample_actions_batch(
+        &mut self,
+        obs: ArrayView2<f32>,
+        w: usize,
+        cache: &mut MlpCache,
+    ) -> Vec<f32> {
+        let mu = self.nets.actor.forward(obs, cache).column(0).to_owned();
+        let mut out = Vec::with_capacity(mu.len() * w);
+        for m in mu {
+            out.extend((0..w).map(|_| (m + self.noise.peek(&mut self.rng)).clamp(-1.0, 1.0)));
+        }
+        out
     }
 
     fn remember(&mut self, e: &Experience) {

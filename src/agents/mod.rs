@@ -46,6 +46,8 @@ pub struct UpdateStats {
 pub trait Agent {
     /// `"ddpg"` or `"sac"`.
     fn algorithm(&self) -> &'static str;
+    /// The actor's (policy's) learning rate; the additional actor learns at a multiple of it.
+    fn actor_lr(&self) -> f32;
     fn obs_dim(&self) -> usize;
     /// Start of an episode (resets OU noise).
     fn reset_episode(&mut self);
@@ -58,6 +60,21 @@ pub trait Agent {
     /// `w` candidate actions for `obs` from the current policy: DDPG `mu(s)` plus `w` draws of the
     /// next exploration noise (the noise state does not advance), SAC `w` policy samples.
     fn sample_actions(&mut self, obs: &[f32], w: usize) -> Vec<f32>;
+    /// [`Agent::sample_actions`] for every row of `obs` (one searching-tree level) with one
+    /// batched forward: row `i`'s `w` actions at `[i * w..(i + 1) * w]`, the random draws in the
+    /// same order as calling `sample_actions` row by row.
+    fn sample_actions_batch(
+        &mut self,
+        obs: ArrayView2<f32>,
+        w: usize,
+        cache: &mut MlpCache,
+    ) -> Vec<f32> {
+        let _ = cache;
+        obs.rows()
+            .into_iter()
+            .flat_map(|row| self.sample_actions(&row.to_vec(), w))
+            .collect()
+    }
     /// Stores a transition in the replay buffer.
     fn remember(&mut self, e: &Experience);
     fn replay_len(&self) -> usize;

@@ -419,6 +419,10 @@ fn q_forward(
 }
 
 impl Agent for Sac {
+    fn actor_lr(&self) -> f32 {
+        self.config.policy_lr
+    }
+
     fn algorithm(&self) -> &'static str {
         "sac"
     }
@@ -451,6 +455,23 @@ impl Agent for Sac {
         (0..w)
             .map(|_| squash(mean, log_std, standard_normal(&mut self.rng)).action)
             .collect()
+    }
+
+    fn sample_actions_batch(
+        &mut self,
+        obs: ArrayView2<f32>,
+        w: usize,
+        cache: &mut MlpCache,
+    ) -> Vec<f32> {
+        let head = self.nets.policy.forward(obs, cache).to_owned();
+        let mut out = Vec::with_capacity(head.nrows() * w);
+        for row in head.rows() {
+            let (mean, log_std) = (row[0], row[1]);
+            out.extend(
+                (0..w).map(|_| squash(mean, log_std, standard_normal(&mut self.rng)).action),
+            );
+        }
+        out
     }
 
     fn remember(&mut self, e: &Experience) {

@@ -12,11 +12,16 @@ use std::time::Instant;
 use rand_chacha::ChaCha8Rng;
 
 use super::cell::CellConfig;
-use super::spec::Algo;
+use super::spec::{Algo, Variant};
+use crate::agents::{Agent, Ddpg, DdpgConfig, Sac, SacConfig};
 use crate::env::{EnvError, TrainEnv};
 use crate::episode::{run_episode, EpisodeSummary, Transition};
 use crate::line::Section;
+use crate::optimal::{solve, OptimalConfig};
 use crate::policy::{FixedController, FixedPolicy};
+use crate::shield::{Shield, ShieldConfig};
+use crate::ssa::{EpisodeResult, SsaConfig, SsaError};
+use crate::training::TrainingConfig;
 use crate::vehicle::Vehicle;
 
 /// Training or execution (the paper trains, then executes the trained policy).
@@ -41,7 +46,10 @@ pub struct EpisodeRow {
     pub phase: Phase,
     pub episode: u32,
     pub summary: EpisodeSummary,
+    /// Protect count: steps whose action a safety layer replaced.
     pub interventions: u32,
+    /// Stopped within the scheduled running time plus 30 s.
+    pub schedule_met: bool,
 }
 
 /// The steps of one recorded episode (the steps table holds execution episodes).
@@ -50,6 +58,18 @@ pub struct EpisodeSteps {
     pub phase: Phase,
     pub episode: u32,
     pub transitions: Vec<Transition>,
+    /// Per transition, what a learned runner adds (empty for fixed policies and the optimum:
+    /// their proposed action is the executed one, no protection, times not measured).
+    pub details: Vec<StepExtra>,
+}
+
+/// A learned policy's step beyond its transition: the proposal, protection and wall times.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepExtra {
+    pub proposed_action: f64,
+    pub protected: bool,
+    pub get_action_s: f64,
+    pub transition_s: f64,
 }
 
 /// One shield intervention: the agent's action was replaced, and why.
@@ -141,16 +161,16 @@ pub struct NotAvailable {
 
 /// The runner for `algo`, or why there is none in this build.
 pub fn runner_for(algo: Algo) -> Result<Box<dyn CellRunner>, NotAvailable> {
-    let missing = |why| NotAvailable {
-        algo: algo.to_string(),
-        why,
-    };
     match algo {
         Algo::Fixed(policy) => Ok(Box::new(FixedRunner { policy })),
-        Algo::Sac => Err(missing("the SAC agent has not landed yet")),
-        Algo::Ddpg => Err(missing("the DDPG agent has not landed yet")),
-        Algo::Optimal => Err(missing("the optimal-control baseline has not landed yet")),
+        Algo::Sac | Algo::Ddpg => Ok(Box::new(LearnedRunner { algo })),
+        Algo::Optimal => Ok(Box::new(OptimalRunner)),
     }
+}
+
+/// Whether an episode met the schedule (+30 s margin).
+fn schedule_met(env: &TrainEnv, s: &EpisodeSummary) -> bool {
+    s.stopped && s.running_time_s <= env.scheduled_time_s() + 30.0
 }
 
 /// A fixed policy: no training, `execution_episodes` episodes (deterministic, so identical).
@@ -173,11 +193,13 @@ impl CellRunner for FixedRunner {
                 episode,
                 summary: run.summary,
                 interventions: 0,
+                schedule_met: schedule_met(ctx.env, &run.summary),
             });
             tables.steps.push(EpisodeSteps {
                 phase: Phase::Execution,
                 episode,
                 transitions: run.transitions,
+                details: Vec::new(),
             });
             ctx.episodes_done(u64::from(episode) + 1);
         }
@@ -189,4 +211,178 @@ impl CellRunner for FixedRunner {
         });
         Ok(tables)
     }
+}
+
+/// The optimal-control baseline: one deterministic DP solve under the scheduled running time,
+/// replayed as every execution episode (identical; the steps table keeps the first).
+struct OptimalRunner;
+
+impl CellRunner for OptimalRunner {
+    fn run(&self, ctx: &CellContext, _rng: &mut ChaCha8Rng) -> Result<CellTables, RunnerError> {
+        let start = Instant::now();
+        let config = OptimalConfig {
+            env: ctx.config.env.clone(),
+            ..OptimalConfig::default()
+        };
+        let solution = solve(ctx.section, ctx.vehicle, &config)
+            .map_err(|e| RunnerError::Failed(e.to_string()))?;
+        let summary = solution.episode.summary;
+        let mut tables = CellTables::default();
+        for episode in 0..ctx.config.execution_episodes {
+            tables.episodes.push(EpisodeRow {
+                phase: Phase::Execution,
+                episode,
+                summary,
+                interventions: 0,
+                schedule_met: schedule_met(ctx.env, &summary),
+            });
+        }
+        if ctx.config.execution_episodes > 0 {
+            tables.steps.push(EpisodeSteps {
+                phase: Phase::Execution,
+                episode: 0,
+                transitions: solution.episode.transitions,
+                details: Vec::new(),
+            });
+        }
+        ctx.episodes_done(u64::from(ctx.config.execution_episodes));
+        tables.timings.push(TimingRow {
+            phase: Phase::Execution.as_str(),
+            episodes: ctx.config.execution_episodes,
+            steps: u64::from(summary.steps),
+            wall_time_s: start.elapsed().as_secs_f64(),
+        });
+        Ok(tables)
+    }
+}
+
+/// SAC or DDPG in the cell's variant: Algorithm 2 ([`crate::ssa::run`]) with the paper's
+/// defaults. The warm-up is the paper's 1000 steps, capped at a tenth of the cell's expected
+/// training steps (`episodes x section steps / 10`) so short budgets still learn.
+struct LearnedRunner {
+    algo: Algo,
+}
+
+impl LearnedRunner {
+    fn agent(&self, seed: u64) -> Result<Box<dyn Agent>, RunnerError> {
+        let agent: Box<dyn Agent> = match self.algo {
+            Algo::Ddpg => {
+                Box::new(Ddpg::new(DdpgConfig::default(), 3, seed).map_err(RunnerError::Failed)?)
+            }
+            _ => Box::new(Sac::new(SacConfig::default(), 3, seed).map_err(RunnerError::Failed)?),
+        };
+        Ok(agent)
+    }
+}
+
+impl CellRunner for LearnedRunner {
+    fn run(&self, ctx: &CellContext, rng: &mut ChaCha8Rng) -> Result<CellTables, RunnerError> {
+        use rand_core::Rng;
+        let variant = match ctx.config.variant {
+            Variant::Drl => crate::ssa::Variant::Drl,
+            Variant::Shield => crate::ssa::Variant::Shield,
+            Variant::Ssa | Variant::None => crate::ssa::Variant::Ssa,
+        };
+        let mut agent = self.agent(rng.next_u64())?;
+        let shield = Shield::new(ctx.env, &ShieldConfig::default())
+            .map_err(|e| RunnerError::Failed(e.to_string()))?;
+        let episodes = ctx.config.training_episodes.max(1);
+        let expected_steps = u64::from(episodes) * u64::from(ctx.env.n_steps());
+        let config = SsaConfig {
+            training: TrainingConfig {
+                episodes,
+                warmup_steps: TrainingConfig::default()
+                    .warmup_steps
+                    .min(expected_steps / 10),
+                ..TrainingConfig::default()
+            },
+            execution_episodes: ctx.config.execution_episodes,
+            ..SsaConfig::default()
+        };
+        let stop = || ctx.stop.load(Ordering::Relaxed);
+        let mut progress = |n| ctx.episodes_done(n);
+        let run = crate::ssa::run(
+            agent.as_mut(),
+            &shield,
+            variant,
+            &config,
+            rng,
+            &stop,
+            &mut progress,
+        )
+        .map_err(|e| match e {
+            SsaError::Interrupted => RunnerError::Interrupted,
+            e => RunnerError::Failed(e.to_string()),
+        })?;
+        let mut tables = CellTables::default();
+        for (phase, results) in [
+            (Phase::Training, &run.training),
+            (Phase::Execution, &run.execution),
+        ] {
+            for r in results.iter() {
+                push_result(&mut tables, ctx.env, phase, r);
+            }
+        }
+        let steps = |rs: &[EpisodeResult]| rs.iter().map(|r| u64::from(r.summary.steps)).sum();
+        tables.timings.push(TimingRow {
+            phase: Phase::Training.as_str(),
+            episodes: run.training.len() as u32,
+            steps: steps(&run.training),
+            wall_time_s: run.training_wall_s,
+        });
+        tables.timings.push(TimingRow {
+            phase: Phase::Execution.as_str(),
+            episodes: run.execution.len() as u32,
+            steps: steps(&run.execution),
+            wall_time_s: run.execution_wall_s,
+        });
+        Ok(tables)
+    }
+}
+
+/// One episode's rows: the episode, its recorded steps, its interventions.
+fn push_result(tables: &mut CellTables, env: &TrainEnv, phase: Phase, r: &EpisodeResult) {
+    tables.episodes.push(EpisodeRow {
+        phase,
+        episode: r.episode,
+        summary: r.summary,
+        interventions: r.protects,
+        schedule_met: schedule_met(env, &r.summary),
+    });
+    if !r.steps.is_empty() {
+        tables.steps.push(EpisodeSteps {
+            phase,
+            episode: r.episode,
+            transitions: r
+                .steps
+                .iter()
+                .map(|d| Transition {
+                    state: d.state,
+                    step: d.step,
+                })
+                .collect(),
+            details: r
+                .steps
+                .iter()
+                .map(|d| StepExtra {
+                    proposed_action: d.proposed,
+                    protected: d.protected,
+                    get_action_s: d.get_action_s,
+                    transition_s: d.transition_s,
+                })
+                .collect(),
+        });
+    }
+    tables
+        .interventions
+        .extend(r.interventions.iter().map(|i| InterventionRow {
+            phase,
+            episode: r.episode,
+            step: i.step,
+            loc_m: i.loc_m,
+            vel_mps: i.vel_mps,
+            proposed_action: i.proposed,
+            applied_action: i.executed,
+            reason: i.reason.clone(),
+        }));
 }

@@ -8,12 +8,12 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use arrow_array::RecordBatch;
 
 use super::cell::{Cell, CODE_VERSION};
-use super::runner::CellTables;
+use super::runner::{CellTables, StepExtra};
 use crate::results::{write_parquet_atomic, Columns, ResultsError};
 use crate::trajectory::trajectory_batch;
 
 /// Version of the tables' schemas; bump it with any change to a column.
-pub const SCHEMA_VERSION: &str = "1";
+pub const SCHEMA_VERSION: &str = "2";
 pub const TABLES: [&str; 4] = ["episodes", "steps", "interventions", "timings"];
 
 /// Facts about the run shared by every cell: code and machine.
@@ -131,6 +131,7 @@ fn episodes_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
         .u32("overspeed_steps", s().map(|s| s.overspeed_steps))
         .u32("comfort_violations", s().map(|s| s.comfort_violations))
         .u32("interventions", e.iter().map(|r| r.interventions))
+        .bool("schedule_met", e.iter().map(|r| r.schedule_met))
         .bool("stopped", s().map(|s| s.stopped))
         .f64("stop_short_m", s().map(|s| s.stop_short_m))
         .bool("truncated", s().map(|s| s.truncated))
@@ -162,10 +163,32 @@ fn steps_batch(cell: &Cell, t: &CellTables) -> Result<RecordBatch, ResultsError>
             table: "steps".into(),
             source,
         })?;
+    // A fixed policy's or the optimum's steps: proposed = executed, never protected, not timed.
+    let extras: Vec<StepExtra> = t
+        .steps
+        .iter()
+        .flat_map(|e| {
+            let untimed = e.transitions.iter().map(|tr| StepExtra {
+                proposed_action: tr.step.action,
+                protected: false,
+                get_action_s: f64::NAN,
+                transition_s: f64::NAN,
+            });
+            if e.details.len() == e.transitions.len() {
+                e.details.clone()
+            } else {
+                untimed.collect()
+            }
+        })
+        .collect();
     Columns::new()
         .dict("phase", keys().map(|(p, _)| p.as_str()))
         .u32("episode", keys().map(|(_, e)| e))
         .columns_of(&trajectory)
+        .f64("proposed_action", extras.iter().map(|x| x.proposed_action))
+        .bool("protected", extras.iter().map(|x| x.protected))
+        .f64("get_action_s", extras.iter().map(|x| x.get_action_s))
+        .f64("transition_s", extras.iter().map(|x| x.transition_s))
         .into_batch("steps")
 }
 

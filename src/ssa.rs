@@ -1,0 +1,537 @@
+//! Algorithm 2 (section III): one off-policy training loop, generic over DDPG and SAC, with the
+//! three variants the paper compares, followed by execution episodes of the deployed policy.
+//!
+//! - `drl`: no shield. An overspeeding step is penalised (`overspeed_penalty`, subtracted from the
+//!   reward) and ends the training episode, as the paper's table of prior work does.
+//! - `shield` (Shield-DRL): an unsafe action is replaced by the shield's replacement (`lambda_S`,
+//!   eq. 6); no search.
+//! - `ssa`: an unsafe action is replaced by the searching tree's choice over `A'` (Algorithm 1,
+//!   eqs. 11-12); finished episodes enter the best-trajectory buffer D-hat (eq. 19) and the
+//!   additional actor mu-hat is trained by behaviour cloning (eq. 20) at every policy update; it
+//!   becomes the deployed policy when its imitation error is below epsilon-hat at the end of
+//!   training.
+//!
+//! The replay buffer stores `(s, a_executed, r, s', d)`; optionally the rejected action too, as a
+//! penalised terminal transition. Execution episodes use the deployed policy's deterministic
+//! action behind the shield (and the tree, for `ssa`).
+//!
+//! Wiring: [`crate::shield::Shield`] is the tree's [`SafetyOracle`] (mirroring `Shield::check`),
+//! [`AgentProposer`] is its [`Proposer`] (one batched forward per tree level), [`MlpActor`] is
+//! mu-hat (an [`ImitationActor`]). Deviation: the proposer draws from the agent's own seeded RNG,
+//! not the tree's, because the exploration noise and the SAC samples live in the agent; results
+//! are still a function of the seeds alone.
+
+use std::time::Instant;
+
+use ndarray::{Array2, ArrayView2};
+use rand_chacha::ChaCha8Rng;
+
+use crate::agents::{Agent, Experience};
+use crate::env::{EnvError, EnvState, Step, TrainEnv};
+use crate::episode::EpisodeSummary;
+use crate::imitation::{
+    bc_update, deployment_check, imitation_errors, BestTrajectories, ImitationActor,
+    ImitationConfig, Trajectory,
+};
+use crate::nn::{supervised_step, Activation, Adam, AdamConfig, Mlp, MlpCache, MlpGrads, MlpSpec};
+use crate::search::{search, Proposer, SafetyOracle, SearchConfig, SearchError, SearchRequest};
+use crate::shield::{Intervention, MonitorState, Shield, ShieldError, ShieldState, Verdict};
+use crate::training::{ObsNormalizer, TrainingConfig, TrainingError};
+
+impl SafetyOracle for Shield {
+    type Monitor = MonitorState;
+
+    /// Accepts exactly the steps [`Shield::check`] calls safe.
+    fn judge(&self, _state: &EnvState, q: MonitorState, step: &Step) -> Option<MonitorState> {
+        let q1 = self.monitor().step(q, self.labels(step));
+        let safe = !self.monitor().is_reject(q1)
+            && !step.overspeed
+            && self
+                .envelope()
+                .contains(step.next.step, q1, step.next.vel_mps);
+        safe.then_some(q1)
+    }
+}
+
+/// The agent as the tree's proposer: normalises the nodes' states and asks the agent for `W`
+/// actions per node in one batched forward ([`Agent::sample_actions_batch`]).
+pub struct AgentProposer<'a> {
+    pub agent: &'a mut dyn Agent,
+    pub norm: ObsNormalizer,
+    pub cache: MlpCache,
+}
+
+impl Proposer for AgentProposer<'_> {
+    fn propose<R: rand_core::Rng + ?Sized>(
+        &mut self,
+        states: &[EnvState],
+        width: usize,
+        _rng: &mut R,
+        out: &mut Vec<f64>,
+    ) {
+        let obs =
+            Array2::from_shape_fn((states.len(), 3), |(i, j)| self.norm.observe(&states[i])[j]);
+        let actions = self
+            .agent
+            .sample_actions_batch(obs.view(), width, &mut self.cache);
+        out.extend(actions.into_iter().map(f64::from));
+    }
+}
+
+/// mu-hat: an MLP with a tanh head trained by regression (any hidden sizes; same input and
+/// output as the actor).
+pub struct MlpActor {
+    net: Mlp,
+    opt: Adam,
+    cache: MlpCache,
+    grads: MlpGrads,
+}
+
+impl MlpActor {
+    pub fn new(obs_dim: usize, hidden: &[usize], lr: f32, rng: &mut ChaCha8Rng) -> MlpActor {
+        let spec = MlpSpec {
+            input: obs_dim,
+            hidden: hidden.to_vec(),
+            output: 1,
+            output_activation: Activation::Tanh,
+        };
+        let net = Mlp::new(spec, rng);
+        let opt = Adam::for_mlp(AdamConfig::with_lr(lr), &net);
+        let grads = net.zero_grads();
+        MlpActor {
+            net,
+            opt,
+            cache: MlpCache::new(),
+            grads,
+        }
+    }
+
+    /// The deterministic action for one observation.
+    pub fn act(&self, obs: &[f32]) -> f32 {
+        self.net.forward_one(obs, &mut Vec::new())[0]
+    }
+}
+
+impl ImitationActor for MlpActor {
+    fn obs_dim(&self) -> usize {
+        self.net.spec().input
+    }
+
+    fn act_batch(&mut self, obs: &[f32], out: &mut Vec<f32>) {
+        let x = ArrayView2::from_shape((obs.len() / self.obs_dim(), self.obs_dim()), obs)
+            .expect("row-major observations");
+        out.extend(self.net.forward(x, &mut self.cache).column(0).iter());
+    }
+
+    fn fit_batch(&mut self, obs: &[f32], targets: &[f32], lr: f32) -> f32 {
+        let x = ArrayView2::from_shape((targets.len(), self.obs_dim()), obs)
+            .expect("row-major observations");
+        let y = ArrayView2::from_shape((targets.len(), 1), targets).expect("one target per row");
+        self.opt.config.lr = lr;
+        supervised_step(
+            &mut self.net,
+            &mut self.opt,
+            x,
+            y,
+            &mut self.cache,
+            &mut self.grads,
+        )
+    }
+}
+
+/// Which protection runs between the policy and the environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    Drl,
+    Shield,
+    Ssa,
+}
+
+/// Algorithm 2's settings.
+#[derive(Debug, Clone)]
+pub struct SsaConfig {
+    pub training: TrainingConfig,
+    pub execution_episodes: u32,
+    /// `drl`: subtracted from an overspeeding step's reward (which ends the episode).
+    pub overspeed_penalty: f64,
+    /// Also store a rejected action as a terminal transition with reward `r - overspeed_penalty`.
+    pub store_rejected: bool,
+    pub search: SearchConfig,
+    pub imitation: ImitationConfig,
+    /// mu-hat's hidden layers.
+    pub imitation_hidden: Vec<usize>,
+    /// Keep the per-step records of every this-many-th training episode (0: none).
+    pub record_training_every: u32,
+}
+
+impl Default for SsaConfig {
+    fn default() -> Self {
+        SsaConfig {
+            training: TrainingConfig::default(),
+            execution_episodes: 10,
+            overspeed_penalty: 10.0,
+            store_rejected: false,
+            search: SearchConfig::default(),
+            imitation: ImitationConfig::default(),
+            imitation_hidden: vec![64, 64],
+            record_training_every: 50,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SsaError {
+    #[error(transparent)]
+    Training(#[from] TrainingError),
+    #[error("ssa: {0}")]
+    Env(#[from] EnvError),
+    #[error("ssa: {0}")]
+    Shield(#[from] ShieldError),
+    #[error("ssa: {0}")]
+    Search(#[from] SearchError),
+    #[error("ssa: overspeed_penalty: {0} must be finite and non-negative")]
+    Penalty(f64),
+    #[error("interrupted")]
+    Interrupted,
+}
+
+/// One executed step with what the protection did and how long it took.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepDetail {
+    pub state: EnvState,
+    pub step: Step,
+    /// The policy's action (with exploration during training).
+    pub proposed: f64,
+    pub protected: bool,
+    /// Wall time of "get action" (policy + shield + tree) and of the state transition (s).
+    pub get_action_s: f64,
+    pub transition_s: f64,
+}
+
+/// One recorded intervention.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InterventionDetail {
+    pub step: u32,
+    pub loc_m: f64,
+    pub vel_mps: f64,
+    pub proposed: f64,
+    pub executed: f64,
+    /// The shield's reason (`overspeed`, `violates`, `leaves-w`) and the clause.
+    pub reason: String,
+}
+
+/// One episode of training or execution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeResult {
+    pub training: bool,
+    pub episode: u32,
+    pub summary: EpisodeSummary,
+    /// Protect count: steps whose action the shield (or tree) replaced.
+    pub protects: u32,
+    /// The per-step records (execution episodes, and sampled training episodes).
+    pub steps: Vec<StepDetail>,
+    pub interventions: Vec<InterventionDetail>,
+}
+
+impl EpisodeResult {
+    /// The schedule was met: stopped, within the scheduled time plus 30 s.
+    pub fn schedule_met(&self, scheduled_time_s: f64) -> bool {
+        self.summary.stopped && self.summary.running_time_s <= scheduled_time_s + 30.0
+    }
+}
+
+/// Everything a run of Algorithm 2 produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SsaRun {
+    pub training: Vec<EpisodeResult>,
+    pub execution: Vec<EpisodeResult>,
+    /// `ssa`: mu-hat was the deployed policy in the execution episodes.
+    pub imitation_deployed: bool,
+    pub training_wall_s: f64,
+    pub execution_wall_s: f64,
+}
+
+/// The short reason of an intervention, for tables.
+fn reason(i: &Intervention) -> String {
+    let why = match i.verdict {
+        Verdict::Violates { .. } => "violates",
+        Verdict::Overspeed => "overspeed",
+        Verdict::LeavesW => "leaves-w",
+        Verdict::Safe => "safe",
+    };
+    format!("{why}: {}", i.clause_text)
+}
+
+/// What the protection layer chose for one proposal.
+struct Protected {
+    executed: f64,
+    intervention: Option<InterventionDetail>,
+}
+
+/// The run's moving parts, so one function can serve training and execution.
+struct Loop<'a> {
+    env: &'a TrainEnv,
+    shield: &'a Shield,
+    variant: Variant,
+    config: &'a SsaConfig,
+    norm: ObsNormalizer,
+    rng: &'a mut ChaCha8Rng,
+}
+
+impl Loop<'_> {
+    /// `drl`: the proposal; `shield`: `lambda_S`; `ssa`: the tree's argmax over `A'` when the
+    /// shield rejects the proposal.
+    fn protect(
+        &mut self,
+        agent: &mut dyn Agent,
+        s: &ShieldState,
+        proposed: f64,
+        t: u64,
+    ) -> Result<Protected, SsaError> {
+        if self.variant == Variant::Drl {
+            return Ok(Protected {
+                executed: proposed,
+                intervention: None,
+            });
+        }
+        let decision = self.shield.decide(s, proposed)?;
+        let Some(record) = decision.intervention else {
+            return Ok(Protected {
+                executed: proposed,
+                intervention: None,
+            });
+        };
+        let executed = if self.variant == Variant::Ssa {
+            let candidates = self.shield.safe_actions(s);
+            let mut proposer = AgentProposer {
+                agent,
+                norm: self.norm,
+                cache: MlpCache::new(),
+            };
+            let request = SearchRequest {
+                state: &s.env,
+                monitor: s.q,
+                candidates: &candidates,
+                t,
+                record: false,
+            };
+            search(
+                self.env,
+                &self.config.search,
+                self.shield,
+                &mut proposer,
+                self.rng,
+                &request,
+            )?
+            .action
+        } else {
+            decision.action
+        };
+        Ok(Protected {
+            executed,
+            intervention: Some(InterventionDetail {
+                step: s.env.step,
+                loc_m: s.env.loc_m,
+                vel_mps: s.env.vel_mps,
+                proposed,
+                executed,
+                reason: reason(&record),
+            }),
+        })
+    }
+}
+
+/// Runs Algorithm 2: `config.training.episodes` training episodes, then the execution episodes.
+/// `stop` is polled between episodes; `progress` gets the number of finished episodes.
+pub fn run(
+    agent: &mut dyn Agent,
+    shield: &Shield,
+    variant: Variant,
+    config: &SsaConfig,
+    rng: &mut ChaCha8Rng,
+    stop: &dyn Fn() -> bool,
+    progress: &mut dyn FnMut(u64),
+) -> Result<SsaRun, SsaError> {
+    config.training.check()?;
+    if agent.obs_dim() != 3 {
+        return Err(TrainingError::ObsDim {
+            agent: agent.obs_dim(),
+        }
+        .into());
+    }
+    if !(config.overspeed_penalty.is_finite() && config.overspeed_penalty >= 0.0) {
+        return Err(SsaError::Penalty(config.overspeed_penalty));
+    }
+    let env = shield.env();
+    let actor_lr = agent.actor_lr();
+    let mut mu_hat = MlpActor::new(3, &config.imitation_hidden, actor_lr, rng);
+    let mut d_hat = BestTrajectories::new(&config.imitation);
+    let mut lp = Loop {
+        env,
+        shield,
+        variant,
+        config,
+        norm: ObsNormalizer::new(env),
+        rng,
+    };
+    let start = Instant::now();
+    let mut training = Vec::with_capacity(config.training.episodes as usize);
+    let mut total_steps = 0u64;
+    for episode in 0..config.training.episodes {
+        if stop() {
+            return Err(SsaError::Interrupted);
+        }
+        agent.reset_episode();
+        let record =
+            config.record_training_every > 0 && episode % config.record_training_every == 0;
+        let mut result = EpisodeResult {
+            training: true,
+            episode,
+            summary: EpisodeSummary::default(),
+            protects: 0,
+            steps: Vec::new(),
+            interventions: Vec::new(),
+        };
+        let mut trajectory = Trajectory::new(3, u64::from(episode));
+        let mut s = shield.initial_state();
+        while !s.env.done {
+            let obs = lp.norm.observe(&s.env);
+            let t0 = Instant::now();
+            let proposed = f64::from(agent.explore(&obs)).clamp(-1.0, 1.0);
+            let choice = lp.protect(agent, &s, proposed, total_steps)?;
+            let get_action_s = t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            let checked = shield.check(&s, choice.executed)?;
+            let transition_s = t1.elapsed().as_secs_f64();
+            let step = checked.step;
+            let overspeed_ends = variant == Variant::Drl && step.overspeed;
+            let mut reward = step.reward.total;
+            if overspeed_ends {
+                reward -= config.overspeed_penalty;
+            }
+            let scale = f64::from(config.training.reward_scale);
+            agent.remember(&Experience {
+                obs: obs.to_vec(),
+                action: choice.executed as f32,
+                reward: (reward * scale) as f32,
+                next_obs: lp.norm.observe(&step.next).to_vec(),
+                done: step.terminal || overspeed_ends,
+            });
+            if config.store_rejected && choice.intervention.is_some() {
+                let rejected = env.transition(&s.env, proposed)?;
+                let r = rejected.reward.total - config.overspeed_penalty;
+                agent.remember(&Experience {
+                    obs: obs.to_vec(),
+                    action: proposed as f32,
+                    reward: (r * scale) as f32,
+                    next_obs: lp.norm.observe(&rejected.next).to_vec(),
+                    done: true,
+                });
+            }
+            trajectory.push(&obs, choice.executed as f32, step.reward.total);
+            result.summary.add(&step);
+            if let Some(i) = choice.intervention {
+                result.protects += 1;
+                result.interventions.push(i);
+            }
+            if record {
+                result.steps.push(StepDetail {
+                    state: s.env,
+                    step,
+                    proposed,
+                    protected: choice.executed != proposed,
+                    get_action_s,
+                    transition_s,
+                });
+            }
+            s = checked.next;
+            total_steps += 1;
+            let t = &config.training;
+            if total_steps > t.warmup_steps && total_steps % t.update_every == 0 {
+                agent.update();
+                if variant == Variant::Ssa {
+                    bc_update(&mut mu_hat, &d_hat, &config.imitation, actor_lr, lp.rng);
+                }
+            }
+            if overspeed_ends {
+                break;
+            }
+        }
+        if variant == Variant::Ssa && s.env.done {
+            d_hat.offer(trajectory);
+        }
+        training.push(result);
+        progress(u64::from(episode) + 1);
+    }
+    let training_wall_s = start.elapsed().as_secs_f64();
+    let imitation_deployed = variant == Variant::Ssa
+        && deployment_check(imitation_errors(&mut mu_hat, &d_hat), &config.imitation).deploy;
+    let start = Instant::now();
+    let mut execution = Vec::with_capacity(config.execution_episodes as usize);
+    for episode in 0..config.execution_episodes {
+        if stop() {
+            return Err(SsaError::Interrupted);
+        }
+        let policy = |agent: &dyn Agent, obs: &[f32]| {
+            if imitation_deployed {
+                mu_hat.act(obs)
+            } else {
+                agent.greedy(obs)
+            }
+        };
+        execution.push(execute(&mut lp, agent, episode, &policy)?);
+        progress(u64::from(config.training.episodes + episode) + 1);
+    }
+    Ok(SsaRun {
+        training,
+        execution,
+        imitation_deployed,
+        training_wall_s,
+        execution_wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// One execution episode: the deployed policy's deterministic action behind the protection.
+fn execute(
+    lp: &mut Loop,
+    agent: &mut dyn Agent,
+    episode: u32,
+    policy: &dyn Fn(&dyn Agent, &[f32]) -> f32,
+) -> Result<EpisodeResult, SsaError> {
+    let mut result = EpisodeResult {
+        training: false,
+        episode,
+        summary: EpisodeSummary::default(),
+        protects: 0,
+        steps: Vec::new(),
+        interventions: Vec::new(),
+    };
+    let mut s = lp.shield.initial_state();
+    let mut t = 0u64;
+    while !s.env.done {
+        let obs = lp.norm.observe(&s.env);
+        let t0 = Instant::now();
+        let proposed = f64::from(policy(agent, &obs)).clamp(-1.0, 1.0);
+        let choice = lp.protect(agent, &s, proposed, t)?;
+        let get_action_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let checked = lp.shield.check(&s, choice.executed)?;
+        let transition_s = t1.elapsed().as_secs_f64();
+        result.summary.add(&checked.step);
+        if let Some(i) = choice.intervention {
+            result.protects += 1;
+            result.interventions.push(i);
+        }
+        result.steps.push(StepDetail {
+            state: s.env,
+            step: checked.step,
+            proposed,
+            protected: choice.executed != proposed,
+            get_action_s,
+            transition_s,
+        });
+        s = checked.next;
+        t += 1;
+    }
+    Ok(result)
+}
