@@ -76,7 +76,7 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// The benchmark topics.
-pub const TOPICS: &[&str] = &["env", "shield", "optimal", "nn"];
+pub const TOPICS: &[&str] = &["env", "shield", "optimal", "nn", "action"];
 
 /// Runs one topic and returns its measurements, or `None` for an unknown topic.
 pub fn run_topic(topic: &str) -> Option<Vec<Measurement>> {
@@ -85,6 +85,7 @@ pub fn run_topic(topic: &str) -> Option<Vec<Measurement>> {
         "optimal" => Some(optimal_topic()),
         "nn" => Some(nn_topic()),
         "shield" => Some(shield_topic()),
+        "action" => Some(action_topic()),
         _ => None,
     }
 }
@@ -410,6 +411,125 @@ fn shield_topic() -> Vec<Measurement> {
                 i += 1;
             },
         ));
+    }
+    out
+}
+
+/// A measurement in nanoseconds re-expressed in microseconds.
+fn in_us(m: Measurement) -> Measurement {
+    Measurement {
+        unit: "us",
+        median: m.median / 1e3,
+        p99: m.p99 / 1e3,
+        ..m
+    }
+}
+
+/// Topic `action`: get-action latency with the paper's SAC actor (4 x 256, untrained: the cost
+/// does not depend on the weights) on `up-4`: the actor alone, the actor behind the shield
+/// (`lambda_S` on the greedy action), and a triggered searching tree at its largest (21
+/// candidates, width 3, depth 4 = t_up - 1; [`crate::search::WorstCase`]) with the real actor as
+/// proposer, once with the static-limit oracle (every branch grows: 21 x (1 + 3 + ... + 81)
+/// nodes) and once with the shield as oracle (its switching rule cuts branches).
+fn action_topic() -> Vec<Measurement> {
+    use crate::search::{search, SearchRequest, StaticLimitOracle, WorstCase};
+    use crate::shield::{Shield, ShieldConfig, ShieldState};
+    use crate::ssa::AgentProposer;
+    use crate::training::ObsNormalizer;
+    use rand_core::SeedableRng;
+    let _ftz = crate::nn::FlushToZero::new();
+    let case = WorstCase::new();
+    let shield = Shield::new(&case.env, &ShieldConfig::default()).expect("default shield");
+    let norm = ObsNormalizer::new(&case.env);
+    let mut agent = Sac::new(SacConfig::default(), 3, 1).expect("default SAC");
+    let states = shielded_states(&shield, 11);
+    let mut out = Vec::new();
+    let mut i = 0usize;
+    out.push(in_us(measure_ns(
+        "get action: actor only",
+        2000,
+        100,
+        || {
+            let s = &states[i % states.len()];
+            black_box(agent.greedy(&norm.observe(&s.env)));
+            i += 1;
+        },
+    )));
+    out.push(in_us(measure_ns(
+        "get action: actor + shield",
+        2000,
+        100,
+        || {
+            let s = &states[i % states.len()];
+            let a = f64::from(agent.greedy(&norm.observe(&s.env)));
+            black_box(shield.decide(black_box(s), a).ok());
+            i += 1;
+        },
+    )));
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let start = ShieldState {
+        env: case.state,
+        q: shield.monitor().initial(),
+    };
+    let mut nodes = (0, 0);
+    let tree = |agent: &mut Sac, shielded: bool, rng: &mut rand_chacha::ChaCha8Rng| {
+        let a = f64::from(agent.greedy(&norm.observe(&case.state)));
+        black_box(shield.decide(&start, a).ok());
+        let mut proposer = AgentProposer {
+            agent,
+            norm,
+            cache: crate::nn::MlpCache::new(),
+        };
+        let outcome = if shielded {
+            let request = SearchRequest {
+                state: &case.state,
+                monitor: start.q,
+                candidates: &case.candidates,
+                t: case.t,
+                record: false,
+            };
+            search(
+                &case.env,
+                &case.config,
+                &shield,
+                &mut proposer,
+                rng,
+                &request,
+            )
+        } else {
+            let request = case.request();
+            search(
+                &case.env,
+                &case.config,
+                &StaticLimitOracle,
+                &mut proposer,
+                rng,
+                &request,
+            )
+        };
+        outcome.expect("the worst case has candidates").stats.nodes
+    };
+    for (shielded, name) in [
+        (
+            false,
+            "get action: actor + shield + tree (21 x 3^4, static-limit oracle)",
+        ),
+        (
+            true,
+            "get action: actor + shield + tree (21 x 3^4, shield oracle)",
+        ),
+    ] {
+        let mut m = in_us(measure_ns(name, 100, 1, || {
+            let n = tree(&mut agent, shielded, &mut rng);
+            if shielded {
+                nodes.1 = n;
+            } else {
+                nodes.0 = n;
+            }
+        }));
+        let n = if shielded { nodes.1 } else { nodes.0 };
+        m.name = format!("{name}, {n} nodes");
+        out.push(m);
     }
     out
 }

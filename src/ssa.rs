@@ -13,7 +13,9 @@
 //!
 //! The replay buffer stores `(s, a_executed, r, s', d)`; optionally the rejected action too, as a
 //! penalised terminal transition. Execution episodes use the deployed policy's deterministic
-//! action behind the shield (and the tree, for `ssa`).
+//! action behind the shield (and the tree, for `ssa`); a `drl` execution episode is not cut at an
+//! overspeed, which is counted instead. Training keeps the per-step records of every
+//! `record_training_every`-th episode, execution of every episode.
 //!
 //! Wiring: [`crate::shield::Shield`] is the tree's [`SafetyOracle`] (mirroring `Shield::check`),
 //! [`AgentProposer`] is its [`Proposer`] (one batched forward per tree level), [`MlpActor`] is
@@ -534,4 +536,89 @@ fn execute(
         t += 1;
     }
     Ok(result)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agents::{Ddpg, DdpgConfig};
+    use crate::bench::{action_stream, shielded_states};
+    use crate::env::EnvConfig;
+    use crate::line::Line;
+    use crate::shield::ShieldConfig;
+    use rand_core::SeedableRng;
+
+    fn shield(section: &str) -> Shield {
+        let line = Line::shipped();
+        let env = TrainEnv::new(
+            line.section(section).unwrap(),
+            line.vehicle(),
+            &EnvConfig::default(),
+        )
+        .unwrap();
+        Shield::new(&env, &ShieldConfig::default()).unwrap()
+    }
+
+    #[test]
+    fn the_oracle_accepts_exactly_what_check_calls_safe() {
+        let shield = shield("up-3");
+        let actions = action_stream(3, 64);
+        for s in shielded_states(&shield, 5) {
+            for &a in &actions {
+                let checked = shield.check(&s, a).unwrap();
+                let judged = shield.judge(&s.env, s.q, &checked.step);
+                assert_eq!(judged.is_some(), checked.verdict.is_safe(), "{s:?} {a}");
+                if let Some(q1) = judged {
+                    assert_eq!(q1, checked.next.q);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_batched_proposer_matches_row_by_row_sampling() {
+        let config = DdpgConfig {
+            hidden: vec![8],
+            ..DdpgConfig::default()
+        };
+        let shield = shield("up-3");
+        let states: Vec<EnvState> = shielded_states(&shield, 2)
+            .iter()
+            .take(5)
+            .map(|s| s.env)
+            .collect();
+        let norm = ObsNormalizer::new(shield.env());
+        let mut a = Ddpg::new(config.clone(), 3, 4).unwrap();
+        let mut b = Ddpg::new(config, 3, 4).unwrap();
+        let mut batched = Vec::new();
+        let mut p = AgentProposer {
+            agent: &mut a,
+            norm,
+            cache: MlpCache::new(),
+        };
+        p.propose(&states, 3, &mut ChaCha8Rng::seed_from_u64(0), &mut batched);
+        let rows: Vec<f64> = states
+            .iter()
+            .flat_map(|s| b.sample_actions(&norm.observe(s), 3))
+            .map(f64::from)
+            .collect();
+        assert_eq!(batched.len(), 15);
+        for (x, y) in batched.iter().zip(&rows) {
+            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn mu_hat_learns_a_policy_by_behaviour_cloning() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut mu = MlpActor::new(3, &[32], 1e-3, &mut rng);
+        let obs: Vec<f32> = (0..3 * 64).map(|i| (i % 17) as f32 / 17.0).collect();
+        let targets: Vec<f32> = obs.chunks(3).map(|o| 0.5 * o[0] - 0.3 * o[1]).collect();
+        let first = mu.fit_batch(&obs, &targets, 5e-3);
+        let last = (0..300).map(|_| mu.fit_batch(&obs, &targets, 5e-3)).last();
+        assert!(last.unwrap() < 0.05 * first, "{first} -> {last:?}");
+        let mut out = Vec::new();
+        mu.act_batch(&obs[..3], &mut out);
+        assert!((out[0] - mu.act(&obs[..3])).abs() < 1e-5);
+    }
 }

@@ -64,7 +64,10 @@ fn every_file_carries_provenance() {
     for table in ["episodes", "steps", "interventions", "timings"] {
         let meta = metadata(&cell.join(format!("{table}.parquet")));
         assert_eq!(meta["ssa_drl.table"], table);
-        assert_eq!(meta["ssa_drl.schema_version"], ssa_drl::pipeline::tables::SCHEMA_VERSION);
+        assert_eq!(
+            meta["ssa_drl.schema_version"],
+            ssa_drl::pipeline::tables::SCHEMA_VERSION
+        );
         assert_eq!(meta["ssa_drl.version"], env!("CARGO_PKG_VERSION"));
         assert_eq!(meta["ssa_drl.seed"], "7");
         assert_eq!(meta["ssa_drl.pipeline"], "t");

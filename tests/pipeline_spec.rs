@@ -323,3 +323,9 @@ fn paper_pipeline_is_the_full_grid() {
         assert_eq!(c.config.execution_episodes, 10);
     }
 }
+
+#[test]
+fn evidence_pipeline_is_valid() {
+    let plan = Plan::load(Path::new("pipelines/evidence.toml")).unwrap();
+    assert_eq!(plan.cells.len(), 2 * 2 * 3 * 3);
+}

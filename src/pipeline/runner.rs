@@ -281,7 +281,13 @@ impl CellRunner for LearnedRunner {
         let variant = match ctx.config.variant {
             Variant::Drl => crate::ssa::Variant::Drl,
             Variant::Shield => crate::ssa::Variant::Shield,
-            Variant::Ssa | Variant::None => crate::ssa::Variant::Ssa,
+            Variant::Ssa => crate::ssa::Variant::Ssa,
+            Variant::None => {
+                return Err(RunnerError::Failed(format!(
+                    "{} needs a variant (drl, shield or ssa)",
+                    self.algo
+                )))
+            }
         };
         let mut agent = self.agent(rng.next_u64())?;
         let shield = Shield::new(ctx.env, &ShieldConfig::default())
