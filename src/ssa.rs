@@ -236,6 +236,17 @@ pub struct EpisodeResult {
 }
 
 impl EpisodeResult {
+    fn new(training: bool, episode: u32) -> EpisodeResult {
+        EpisodeResult {
+            training,
+            episode,
+            summary: EpisodeSummary::default(),
+            protects: 0,
+            steps: Vec::new(),
+            interventions: Vec::new(),
+        }
+    }
+
     /// The schedule was met: stopped, within the scheduled time plus 30 s.
     pub fn schedule_met(&self, scheduled_time_s: f64) -> bool {
         self.summary.stopped && self.summary.running_time_s <= scheduled_time_s + 30.0
@@ -386,14 +397,7 @@ pub fn run(
         agent.reset_episode();
         let record =
             config.record_training_every > 0 && episode % config.record_training_every == 0;
-        let mut result = EpisodeResult {
-            training: true,
-            episode,
-            summary: EpisodeSummary::default(),
-            protects: 0,
-            steps: Vec::new(),
-            interventions: Vec::new(),
-        };
+        let mut result = EpisodeResult::new(true, episode);
         let mut trajectory = Trajectory::new(3, u64::from(episode));
         let mut s = shield.initial_state();
         while !s.env.done {
@@ -500,14 +504,7 @@ fn execute(
     episode: u32,
     policy: &dyn Fn(&dyn Agent, &[f32]) -> f32,
 ) -> Result<EpisodeResult, SsaError> {
-    let mut result = EpisodeResult {
-        training: false,
-        episode,
-        summary: EpisodeSummary::default(),
-        protects: 0,
-        steps: Vec::new(),
-        interventions: Vec::new(),
-    };
+    let mut result = EpisodeResult::new(false, episode);
     let mut s = lp.shield.initial_state();
     let mut t = 0u64;
     while !s.env.done {
