@@ -117,3 +117,18 @@ fn plain_drl_is_not_protected_and_overspeeds_early() {
     // Unshielded exploration hits the limit within the first four episodes (seed 7).
     assert!(early_overspeed > 0);
 }
+
+#[test]
+fn a_run_is_determined_by_its_seeds() {
+    let a = train("up-4", "sac", Variant::Ssa);
+    let b = train("up-4", "sac", Variant::Ssa);
+    let key = |r: &SsaRun| {
+        r.training
+            .iter()
+            .chain(&r.execution)
+            .map(|e| (e.summary, e.protects, e.interventions.clone()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(key(&a), key(&b));
+    assert_eq!(a.imitation_deployed, b.imitation_deployed);
+}
