@@ -66,25 +66,25 @@ fn quick_pipeline_run_ends_with_its_report() {
         "--quiet",
     ]);
     let text = stdout(&out);
-    for kind in [
-        "tablecompare",
-        "table5",
-        "rewardcurve",
-        "protectcountsbox",
-        "time_distribution",
-    ] {
+    for kind in ["table5", "robustness", "adexp"] {
         assert!(
             text.contains(&format!("note: {kind}: skipped: ")),
             "{kind}:\n{text}"
         );
     }
     let figures = results.join("figures");
-    assert_figure(&figures, "speedprofile");
-    // 4 sections in 2 columns: 2 x 2 panels.
-    assert_eq!(png_size(&figures.join("speedprofile.png")), (1280, 920));
+    for figure in [
+        "speedprofile",
+        "rewardcurve",
+        "protectcountsbox",
+        "protectcounts",
+        "time_distribution",
+    ] {
+        assert_figure(&figures, figure);
+    }
 
     // table4 against the episodes file of one cell, and the line's schedule.
-    let cell = results.join("experiment=basic/algo=flat-out/variant=none/section=up-3/seed=1");
+    let cell = results.join("experiment=basic/algo=switching:800/variant=none/section=up-4/seed=1");
     let batches = read_batches(&cell.join("episodes.parquet"));
     let (mut times, mut energies) = (Vec::new(), Vec::new());
     for b in &batches {
@@ -108,31 +108,31 @@ fn quick_pipeline_run_ends_with_its_report() {
             }
         }
     }
-    assert_eq!(times.len(), 10);
+    assert_eq!(times.len(), 5);
     let tables = results.join("tables");
-    let row = csv_row(&tables.join("table4.csv"), &["3", "Up"]);
+    let row = csv_row(&tables.join("table4.csv"), &["4", "Up"]);
     let line = ssa_drl::line::Line::shipped();
-    let up3 = line.section("up-3").unwrap();
+    let up4 = line.section("up-4").unwrap();
     assert_eq!(
         get(&row, "Time (s)"),
-        format!("{:.2}", up3.scheduled_time_s)
+        format!("{:.2}", up4.scheduled_time_s)
     );
-    let cell_text = get(&row, "Simulation time (s) flat-out");
+    let cell_text = get(&row, "Simulation time (s) switching:800");
     assert!(
         cell_text.starts_with(&format!("{:.2} ± ", mean(&times))),
         "{cell_text}"
     );
-    let cell_text = get(&row, "Simulation energy (kWh) flat-out");
+    let cell_text = get(&row, "Simulation energy (kWh) switching:800");
     assert!(
         cell_text.starts_with(&format!("{:.2} ± ", mean(&energies))),
         "{cell_text}"
     );
-    let min_time = ssa_drl::reference::schedule_check(up3, line.vehicle()).min_running_time_s;
+    let min_time = ssa_drl::reference::schedule_check(up4, line.vehicle()).min_running_time_s;
     assert_eq!(get(&row, "Minimum time (s)"), format!("{min_time:.2}"));
     let cells = fs::read_to_string(tables.join("cells.csv")).unwrap();
     assert_eq!(
         cells.lines().filter(|l| l.contains(",done,")).count(),
-        12,
+        16,
         "{cells}"
     );
     for ext in ["md", "tex"] {
@@ -162,7 +162,7 @@ fn quick_pipeline_run_ends_with_its_report() {
         "{text}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(text.contains("analysis ok: 12 rows"), "{text}");
+    assert!(text.contains("analysis ok: 16 rows"), "{text}");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -253,14 +253,8 @@ fn write_cell(root: &Path, parts: &[(&str, &str)], training: u32, optional: bool
             steps = steps.f64("supervision_kmh", (0..n).map(|i| 70.0 - k(i) * 0.4));
         }
         steps = steps
-            .f64(
-                "get_action_time_s",
-                (0..n).map(|i| 2e-5 * (1.0 + k(i) % 4.0)),
-            )
-            .f64(
-                "transition_time_s",
-                (0..n).map(|i| 3e-6 * (1.0 + k(i) % 2.0)),
-            );
+            .f64("get_action_s", (0..n).map(|i| 2e-5 * (1.0 + k(i) % 4.0)))
+            .f64("transition_s", (0..n).map(|i| 3e-6 * (1.0 + k(i) % 2.0)));
     }
     let steps = steps.into_batch("steps").unwrap();
     write_parquet_atomic(&dir.join("steps.parquet"), &steps, &[]).unwrap();

@@ -9,7 +9,7 @@
 //! - [`protect_counts`] (`fig:protectcountsbox`, `fig:protectcounts`): box plots and bars of the
 //!   shield's interventions per episode, training and execution;
 //! - [`time_distribution`] (`fig:time_distribution`): heatmap of get-action and state-transition
-//!   times per section (needs per-step `get_action_time_s`, `transition_time_s`);
+//!   times per section (needs per-step `get_action_s`, `transition_s`);
 //! - [`robustness`] (`fig:robustnessv`): original vs disturbed speed / action / acceleration and
 //!   their PCC against epsilon_r, delta_r;
 //! - [`additional_learner`] (`fig:Adexp`): speed profiles per additional-learner structure.
@@ -943,10 +943,10 @@ pub fn time_distribution(data: &Results) -> Result<Figure, ReportError> {
         Ok(df) => df,
         Err(why) => return Ok(Err(why)),
     };
-    let cols = ["get_action_time_s", "transition_time_s"];
+    let cols = ["get_action_s", "transition_s"];
     if cols.iter().any(|c| !exec.schema().contains(c)) {
         return Ok(Err(
-            "the steps have no per-step get_action_time_s / transition_time_s columns".into(),
+            "the steps have no per-step get_action_s / transition_s columns".into(),
         ));
     }
     let mut panels = Vec::new();

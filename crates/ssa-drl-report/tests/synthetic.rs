@@ -213,9 +213,9 @@ impl Cell<'_> {
                 df.with_column(Column::new("supervision_kmh".into(), sup))
                     .unwrap();
             }
-            df.with_column(Column::new("get_action_time_s".into(), get_t))
+            df.with_column(Column::new("get_action_s".into(), get_t))
                 .unwrap();
-            df.with_column(Column::new("transition_time_s".into(), trans_t))
+            df.with_column(Column::new("transition_s".into(), trans_t))
                 .unwrap();
         }
         df
