@@ -11,7 +11,8 @@ use rand_core::SeedableRng;
 use super::noise::{Noise, NoiseConfig};
 use super::replay::{Experience, Minibatch, ReplayBuffer};
 use super::{
-    check_common, check_header, critic_input, put_header, spec, Agent, UpdateStats, PAPER_HIDDEN,
+    check_common, check_header, critic_forward, critic_input, put_header, spec, Agent, UpdateStats,
+    PAPER_HIDDEN,
 };
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::loss::mse;
@@ -222,21 +223,6 @@ impl Ddpg {
         let q_mu = critic_forward(&self.nets.critic, b.obs.view(), &mu, &mut cb);
         (critic_loss, -q_mu.mean().unwrap_or(0.0))
     }
-}
-
-fn critic_forward(
-    critic: &Mlp,
-    obs: ArrayView2<f32>,
-    action: &Array1<f32>,
-    cache: &mut MlpCache,
-) -> Array1<f32> {
-    critic_input(
-        cache.input_mut(critic.spec(), obs.nrows()),
-        obs,
-        action.view(),
-    );
-    critic.forward_prepared(cache);
-    cache.output().column(0).to_owned()
 }
 
 impl Agent for Ddpg {

@@ -138,6 +138,22 @@ pub(crate) fn critic_input(
     dst.column_mut(d).assign(&action);
 }
 
+/// Q(s, a) of a critic for a batch: one column of outputs.
+pub(crate) fn critic_forward(
+    critic: &crate::nn::Mlp,
+    obs: ArrayView2<f32>,
+    action: &Array1<f32>,
+    cache: &mut MlpCache,
+) -> Array1<f32> {
+    critic_input(
+        cache.input_mut(critic.spec(), obs.nrows()),
+        obs,
+        action.view(),
+    );
+    critic.forward_prepared(cache);
+    cache.output().column(0).to_owned()
+}
+
 /// Checkpoint header: `format`, `algorithm`, `obs_dim` and the hyperparameters (`config`, as
 /// Rust `Debug` text, for humans).
 pub(crate) fn put_header(

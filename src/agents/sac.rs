@@ -24,7 +24,7 @@ use rand_core::SeedableRng;
 use super::noise::standard_normal;
 use super::replay::{Experience, Minibatch, ReplayBuffer};
 use super::{
-    check_common, check_header, critic_input, put_header, spec, Agent, UpdateStats, PAPER_HIDDEN,
+    check_common, check_header, critic_forward, put_header, spec, Agent, UpdateStats, PAPER_HIDDEN,
 };
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::loss::mse;
@@ -275,8 +275,8 @@ impl Sac {
         let log_pi = Array1::from_iter(samples.iter().map(|s| s.log_prob));
 
         // min_k Q_k(s, a_pi), kept with their caches for the policy gradient below.
-        let q1_pi = q_forward(&nets.q1, b.obs.view(), &a_pi, &mut w.q1_pi);
-        let q2_pi = q_forward(&nets.q2, b.obs.view(), &a_pi, &mut w.q2_pi);
+        let q1_pi = critic_forward(&nets.q1, b.obs.view(), &a_pi, &mut w.q1_pi);
+        let q2_pi = critic_forward(&nets.q2, b.obs.view(), &a_pi, &mut w.q2_pi);
         let q_min = ndarray::Zip::from(&q1_pi)
             .and(&q2_pi)
             .map_collect(|&a, &b| a.min(b));
@@ -300,7 +300,7 @@ impl Sac {
             (&nets.q1, &mut w.q1, &mut w.q1_grads),
             (&nets.q2, &mut w.q2, &mut w.q2_grads),
         ] {
-            q_forward(net, b.obs.view(), &b.action, cache);
+            critic_forward(net, b.obs.view(), &b.action, cache);
             let (loss, d_q) = mse(cache.output(), q_hat.view());
             net.backward(cache, d_q.view(), Some(grads), false);
             critic_loss += 0.5 * loss;
@@ -365,8 +365,8 @@ impl Sac {
             .collect();
         let a_pi = Array1::from_iter(s.iter().map(|s| s.action));
         let log_pi = Array1::from_iter(s.iter().map(|s| s.log_prob));
-        let q1 = q_forward(&self.nets.q1, b.obs.view(), &a_pi, &mut c);
-        let q2 = q_forward(&self.nets.q2, b.obs.view(), &a_pi, &mut c);
+        let q1 = critic_forward(&self.nets.q1, b.obs.view(), &a_pi, &mut c);
+        let q2 = critic_forward(&self.nets.q2, b.obs.view(), &a_pi, &mut c);
         let q_min = ndarray::Zip::from(&q1)
             .and(&q2)
             .map_collect(|&a, &b| a.min(b));
@@ -385,7 +385,7 @@ impl Sac {
             .to_owned();
         let q_hat = &b.reward + &((1.0 - &b.done) * &v_next * self.config.gamma);
         let j_q = |net: &Mlp, c: &mut MlpCache| {
-            (&q_forward(net, b.obs.view(), &b.action, c) - &q_hat)
+            (&critic_forward(net, b.obs.view(), &b.action, c) - &q_hat)
                 .mapv(|x| x * x)
                 .sum()
                 / n
@@ -405,17 +405,6 @@ impl Sac {
         let out = self.nets.policy.forward_one(obs, &mut Vec::new());
         (out[0], out[1])
     }
-}
-
-fn q_forward(
-    q: &Mlp,
-    obs: ArrayView2<f32>,
-    action: &Array1<f32>,
-    cache: &mut MlpCache,
-) -> Array1<f32> {
-    critic_input(cache.input_mut(q.spec(), obs.nrows()), obs, action.view());
-    q.forward_prepared(cache);
-    cache.output().column(0).to_owned()
 }
 
 impl Agent for Sac {
