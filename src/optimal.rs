@@ -21,9 +21,13 @@
 //!   v^2 (v^2 is linear in distance under constant acceleration) and an interpolation touching an
 //!   infeasible grid point is infeasible (conservative near the limits).
 //! - The policy is the greedy one-step lookahead on the interpolated value function from the
-//!   *actual* (off-grid) state, replayed through [`run_episode`]; the solution carries that
-//!   episode, so its energy and time are the environment's own and its safety is checked by the
-//!   environment's overspeed flag.
+//!   *actual* (off-grid) state, over an action grid [`REPLAY_REFINEMENT`] times finer than the
+//!   table's, replayed through [`run_episode`]; the solution carries that episode, so its energy
+//!   and time are the environment's own and its safety is checked by the environment's overspeed
+//!   flag. With the table's coarse actions the replayed time jumps by up to 0.2 s as lambda
+//!   crosses a tie (one more coasting step, one action level), so the bisection stopped that far
+//!   under the limit and a grid refinement compared optima at different times; the fine replay
+//!   makes those jumps small.
 //!
 //! The transition table (cost, dt and successor of every grid speed and action) does not depend
 //! on `lambda`, the variant or the time, so one [`Solver`] per section serves every solve.
@@ -48,6 +52,11 @@ const TIME_TOLERANCE_S: f64 = 0.01;
 const LAMBDA_RATIO_TOLERANCE: f64 = 1e-4;
 /// ... or after this many DP passes.
 const MAX_BISECTIONS: u32 = 60;
+/// The greedy replay chooses among this many times finer action levels than the DP's table: the
+/// value function is interpolated anyway, and a finer choice in the replay turns the jumps of the
+/// replayed running time in lambda (one more coasting step, one action level) into small steps,
+/// so the bisection can meet the time limit closely. Cheap: the replay is one path.
+const REPLAY_REFINEMENT: u32 = 10;
 /// Stopping short of the stopping point (m) that still counts as arriving.
 pub const STOP_SHORT_TOLERANCE_M: f64 = 0.01;
 
@@ -299,6 +308,9 @@ pub struct Solver {
     speeds_sq: Vec<f64>,
     actions: Vec<f64>,
     action_modes: Vec<Mode>,
+    /// The replay's finer action grid (`REPLAY_REFINEMENT` times the DP's, same end points).
+    replay_actions: Vec<f64>,
+    replay_modes: Vec<Mode>,
     /// `table[offsets[k] + i * n_actions + j]` for step `k < n - 1`, grid speed `i < rows[k]`.
     table: Vec<Entry>,
     offsets: Vec<usize>,
@@ -368,6 +380,11 @@ impl Solver {
             .map(|i| (i as f64 - levels as f64) / levels as f64)
             .collect();
         let action_modes = actions.iter().map(|&a| env.mode_of(a)).collect();
+        let replay_levels = levels * REPLAY_REFINEMENT;
+        let replay_actions: Vec<f64> = (0..=2 * replay_levels)
+            .map(|i| (i as f64 - replay_levels as f64) / replay_levels as f64)
+            .collect();
+        let replay_modes = replay_actions.iter().map(|&a| env.mode_of(a)).collect();
         let rows: Vec<usize> = caps
             .iter()
             .map(|&cap| ((cap / dv).floor() as usize + 1).min(n_speeds))
@@ -379,6 +396,8 @@ impl Solver {
             speeds_sq,
             actions,
             action_modes,
+            replay_actions,
+            replay_modes,
             table: Vec::new(),
             offsets: Vec::with_capacity(n),
             rows,
@@ -552,7 +571,15 @@ impl Solver {
     /// One DP pass at price of time `lambda`: backward sweep, then the greedy replay.
     fn pass(&self, variant: Variant, lambda: f64) -> Result<OptimalSolution, OptimalError> {
         let values = self.backward(variant, lambda);
-        self.replay(variant, lambda, &values)
+        let actions = self.rollout(variant, lambda, &values, self.env.initial_state())?;
+        let dp_objective = self.value_at(
+            &values,
+            variant.mode_slots(),
+            0,
+            variant.slot(Mode::Coasting),
+            0.0,
+        );
+        self.solution(variant, lambda, actions, dp_objective)
     }
 
     /// Value function `V_k(v, last mode)` of `E_net + lambda T` to go (Bellman backward sweep),
@@ -621,18 +648,31 @@ impl Solver {
         layer[j] + frac * (layer[j + 1] - layer[j])
     }
 
-    /// Drives the environment with the greedy policy on the value function (one-step lookahead
-    /// from the actual state), then replays the chosen actions through `run_episode`.
-    fn replay(
+    /// The greedy policy on the value function (one-step lookahead from the actual state),
+    /// driven from `start` to the stopping point: the actions it takes.
+    fn rollout(
         &self,
         variant: Variant,
         lambda: f64,
         values: &[f64],
-    ) -> Result<OptimalSolution, OptimalError> {
+        start: EnvState,
+    ) -> Result<Vec<f64>, OptimalError> {
+        let steps = self.rollout_steps(variant, lambda, values, start)?;
+        Ok(steps.iter().map(|s| s.action).collect())
+    }
+
+    /// [`Solver::rollout`], keeping every step.
+    fn rollout_steps(
+        &self,
+        variant: Variant,
+        lambda: f64,
+        values: &[f64],
+        start: EnvState,
+    ) -> Result<Vec<crate::env::Step>, OptimalError> {
         let n = self.env.n_steps();
         let slots = variant.mode_slots();
-        let mut state = self.env.initial_state();
-        let mut actions = Vec::with_capacity(n as usize);
+        let mut state = start;
+        let mut steps = Vec::with_capacity((n - start.step) as usize);
         while !state.done {
             let k = state.step;
             let stuck = || OptimalError::Replay {
@@ -647,7 +687,7 @@ impl Solver {
                 }
             } else {
                 let mut best: Option<(f64, crate::env::Step)> = None;
-                for (&a, &mode) in self.actions.iter().zip(&self.action_modes) {
+                for (&a, &mode) in self.replay_actions.iter().zip(&self.replay_modes) {
                     if !variant.allows(state.mode, mode) {
                         continue;
                     }
@@ -671,9 +711,20 @@ impl Solver {
                 }
                 best.ok_or_else(stuck)?.1
             };
-            actions.push(step.action);
+            steps.push(step);
             state = step.next;
         }
+        Ok(steps)
+    }
+
+    /// Replays `actions` through `run_episode`: the solution's numbers are the environment's.
+    fn solution(
+        &self,
+        variant: Variant,
+        lambda: f64,
+        actions: Vec<f64>,
+        dp_objective: f64,
+    ) -> Result<OptimalSolution, OptimalError> {
         let episode = run_episode(&self.env, |s| actions[s.step as usize])?;
         Ok(OptimalSolution {
             section: self.env.section_id().to_string(),
@@ -682,7 +733,7 @@ impl Solver {
             lambda_kwh_per_s: lambda,
             actions,
             episode,
-            dp_objective: self.value_at(values, slots, 0, variant.slot(Mode::Coasting), 0.0),
+            dp_objective,
             passes: 1,
         })
     }
@@ -701,6 +752,8 @@ mod tests {
     }
 
     const SCHEDULED: TimeLimit = TimeLimit::Scheduled { extra_s: 0.0 };
+    /// How close below the limit the bisection with the fine replay lands (s).
+    const TIGHT_TIME_S: f64 = 0.05;
 
     #[test]
     fn replaying_the_actions_reproduces_a_safe_stopping_run() {
@@ -781,16 +834,44 @@ mod tests {
         }
     }
 
+    /// The grid refinement study on two sections, one with a large net energy (down-4) and one
+    /// whose regeneration nearly cancels its traction (down-6, net ~2 kWh of ~23 kWh traction):
+    /// both grids meet the scheduled time closely, so the optima are compared at (nearly) the same
+    /// running time, and the change is below 1 % of the traction energy, and of the net energy
+    /// where the net energy is not a small difference of large terms.
     #[test]
     fn halving_dx_and_the_speed_step_changes_the_optimum_by_less_than_one_percent() {
         let line = Line::shipped();
-        let section = line.section("down-4").unwrap();
-        let (base, fine) =
-            refinement_pair(section, line.vehicle(), &OptimalConfig::default()).unwrap();
-        for (b, f) in base.iter().zip(&fine) {
-            let change = (f.energy_net_kwh() - b.energy_net_kwh()).abs() / b.energy_net_kwh();
-            assert!(change < 0.01, "{:?}: {b:?} vs {f:?}", b.variant);
-            assert_eq!(f.episode.summary.overspeed_steps, 0);
+        for id in ["down-4", "down-6"] {
+            let section = line.section(id).unwrap();
+            let (base, fine) =
+                refinement_pair(section, line.vehicle(), &OptimalConfig::default()).unwrap();
+            for (b, f) in base.iter().zip(&fine) {
+                for sol in [b, f] {
+                    let slack_s = sol.time_limit_s.unwrap() - sol.running_time_s();
+                    assert!(
+                        (0.0..TIGHT_TIME_S).contains(&slack_s),
+                        "{id} {:?}: {slack_s} s under the limit",
+                        sol.variant
+                    );
+                    assert_eq!(sol.episode.summary.overspeed_steps, 0);
+                }
+                let change_kwh = (f.energy_net_kwh() - b.energy_net_kwh()).abs();
+                assert!(
+                    change_kwh / b.energy_traction_kwh() < 0.01,
+                    "{id} {:?}: {b:?} vs {f:?}",
+                    b.variant
+                );
+                if b.energy_net_kwh() > 0.25 * b.energy_traction_kwh() {
+                    assert!(
+                        change_kwh / b.energy_net_kwh() < 0.01,
+                        "{id} {:?}: {} vs {} kWh",
+                        b.variant,
+                        b.energy_net_kwh(),
+                        f.energy_net_kwh()
+                    );
+                }
+            }
         }
     }
 
