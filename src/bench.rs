@@ -19,18 +19,21 @@ pub struct Measurement {
     pub p99: f64,
     pub batches: usize,
     pub calls_per_batch: usize,
+    /// Printed after the p99 (derived figures such as GFLOP/s); empty for most measurements.
+    pub note: String,
 }
 
 impl std::fmt::Display for Measurement {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} median {:.1} {} p99 {:.1} {} ({} batches x {} calls)",
+            "{} median {:.1} {} p99 {:.1} {}{} ({} batches x {} calls)",
             self.name,
             self.median,
             self.unit,
             self.p99,
             self.unit,
+            self.note,
             self.batches,
             self.calls_per_batch
         )
@@ -66,6 +69,7 @@ pub fn measure_ns(
         p99: quantile(&per_call, 0.99),
         batches,
         calls_per_batch,
+        note: String::new(),
     }
 }
 
@@ -223,9 +227,84 @@ pub fn thread_cpu_ns() -> Option<u64> {
     text.split_whitespace().next()?.parse().ok()
 }
 
-/// Times 200 single updates and reports wall-clock ms, GFLOP/s, and (on Linux) the thread's
+/// The f32 multiply-add peak of this core in GFLOP/s, measured (not looked up): the best of 20
+/// runs of 16 independent chains of vector FMAs (AVX-512 where present, else AVX2 + FMA), so a
+/// run interrupted by other work on a shared machine does not lower it. `None` without FMA units.
+pub fn fma_peak_gflops() -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let per_run = |run: &dyn Fn(u64) -> f32, flops_per_iter: f64| {
+            const ITERS: u64 = 200_000;
+            (0..20)
+                .map(|_| {
+                    let start = Instant::now();
+                    black_box(run(black_box(ITERS)));
+                    flops_per_iter * ITERS as f64 / start.elapsed().as_nanos() as f64
+                })
+                .fold(0.0_f64, f64::max)
+        };
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked above).
+            let run = |n| unsafe { fma_chains_avx512(n) };
+            return Some(per_run(&run, 16.0 * 16.0 * 2.0));
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked above).
+            let run = |n| unsafe { fma_chains_avx2(n) };
+            return Some(per_run(&run, 16.0 * 8.0 * 2.0));
+        }
+    }
+    None
+}
+
+/// `iters` rounds of 16 independent 16-lane FMA chains (enough to cover two FMA ports' latency).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_chains_avx512(iters: u64) -> f32 {
+    use std::arch::x86_64::*;
+    let (x, y) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
+    let mut acc = [_mm512_set1_ps(1.0); 16];
+    for _ in 0..iters {
+        for a in acc.iter_mut() {
+            *a = _mm512_fmadd_ps(*a, x, y);
+        }
+    }
+    acc.iter().map(|&a| _mm512_reduce_add_ps(a)).sum()
+}
+
+/// [`fma_chains_avx512`] with 8-lane AVX2 vectors.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_chains_avx2(iters: u64) -> f32 {
+    use std::arch::x86_64::*;
+    let (x, y) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
+    let mut acc = [_mm256_set1_ps(1.0); 16];
+    for _ in 0..iters {
+        for a in acc.iter_mut() {
+            *a = _mm256_fmadd_ps(*a, x, y);
+        }
+    }
+    let mut lanes = [0.0_f32; 8];
+    acc.iter()
+        .map(|&a| {
+            _mm256_storeu_ps(lanes.as_mut_ptr(), a);
+            lanes.iter().sum::<f32>()
+        })
+        .sum()
+}
+
+/// Times 200 single updates and reports one line with the wall-clock ms, the GFLOP/s and the
+/// fraction of `peak` (GFLOP/s, measured by [`fma_peak_gflops`]), and (on Linux) the thread's
 /// on-CPU ms per update, which is what the core delivered when other work shares it.
-fn update_measurements(name: &str, agent: &mut dyn Agent, flops: f64) -> Vec<Measurement> {
+/// `flops` is computed from the layer sizes ([`ddpg_update_flops`], [`sac_update_flops`]).
+fn update_measurements(
+    name: &str,
+    shape: &str,
+    agent: &mut dyn Agent,
+    flops: f64,
+    peak: Option<f64>,
+) -> Vec<Measurement> {
     for _ in 0..10 {
         agent.update(); // warm caches, allocations and Adam's moments
     }
@@ -237,21 +316,23 @@ fn update_measurements(name: &str, agent: &mut dyn Agent, flops: f64) -> Vec<Mea
             cpu_ms.push(b.saturating_sub(a) as f64 / 1e6);
         }
     });
-    let ms = Measurement {
-        name: format!("{name} ({:.2} GFLOP)", flops / 1e9),
+    let rate_note = |median_ns: f64| {
+        let gflops = flops / median_ns;
+        let of_peak = peak.map_or(String::new(), |p| {
+            format!(" ({:.1} % of the measured {p:.1} GFLOP/s FMA peak)", 100.0 * gflops / p)
+        });
+        format!(
+            ", {gflops:.1} GFLOP/s{of_peak}; {:.3} GFLOP per update, {shape}",
+            flops / 1e9
+        )
+    };
+    let mut out = vec![Measurement {
         unit: "ms",
         median: t.median / 1e6,
         p99: t.p99 / 1e6,
+        note: rate_note(t.median),
         ..t.clone()
-    };
-    let rate = Measurement {
-        name: format!("{name} throughput"),
-        unit: "GFLOP/s",
-        median: flops / t.median,
-        p99: flops / t.p99,
-        ..t.clone()
-    };
-    let mut out = vec![ms, rate];
+    }];
     // The first call is measure_ns's warm-up; keep the timed ones.
     let timed = cpu_ms.split_off(cpu_ms.len().saturating_sub(t.batches));
     if timed.len() == t.batches {
@@ -263,13 +344,7 @@ fn update_measurements(name: &str, agent: &mut dyn Agent, flops: f64) -> Vec<Mea
             unit: "ms",
             median,
             p99,
-            ..t.clone()
-        });
-        out.push(Measurement {
-            name: format!("{name} on-CPU throughput"),
-            unit: "GFLOP/s",
-            median: flops / (median * 1e6),
-            p99: flops / (p99 * 1e6),
+            note: rate_note(median * 1e6),
             ..t
         });
     }
@@ -281,17 +356,23 @@ fn update_measurements(name: &str, agent: &mut dyn Agent, flops: f64) -> Vec<Mea
 fn nn_topic() -> Vec<Measurement> {
     let hidden = crate::agents::PAPER_HIDDEN;
     let mut out = Vec::new();
+    let peak = fma_peak_gflops();
+    let shape = "batch 256, hidden 4x256, one thread";
     let mut ddpg = filled_agent("ddpg", 10_000);
     out.extend(update_measurements(
-        "ddpg update (batch 256, 4x256)",
+        "ddpg update",
+        shape,
         ddpg.as_mut(),
         ddpg_update_flops(OBS_DIM, &hidden, 256),
+        peak,
     ));
     let mut sac = filled_agent("sac", 10_000);
     out.extend(update_measurements(
-        "sac update (batch 256, 4x256)",
+        "sac update",
+        &format!("{shape}; V, V' and two Q"),
         sac.as_mut(),
         sac_update_flops(OBS_DIM, &hidden, 256),
+        peak,
     ));
     let obs = [0.3_f32, 0.5, 0.2];
     let mut one = measure_ns("ddpg actor forward (batch 1, 4x256)", 2000, 20, || {

@@ -100,6 +100,11 @@ struct Coefficients {
 fn adam_tensor(c: Coefficients, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked above).
+            unsafe { adam_tensor_avx512(c, p, g, m, v) };
+            return;
+        }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked above).
             unsafe { adam_tensor_avx2(c, p, g, m, v) };
@@ -112,6 +117,18 @@ fn adam_tensor(c: Coefficients, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn adam_tensor_avx2(
+    c: Coefficients,
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
+    adam_tensor_generic(c, p, g, m, v);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn adam_tensor_avx512(
     c: Coefficients,
     p: &mut [f32],
     g: &[f32],
@@ -135,9 +152,34 @@ fn adam_tensor_generic(c: Coefficients, p: &mut [f32], g: &[f32], m: &mut [f32],
 /// Soft (Polyak) target update, `target <- tau * online + (1 - tau) * target`.
 pub fn soft_update(target: &mut Mlp, online: &Mlp, tau: f32) {
     for (t, o) in target.params_mut().zip(online.tensors()) {
-        for (t, &o) in t.iter_mut().zip(o) {
-            *t = tau * o + (1.0 - tau) * *t;
+        assert_eq!(t.len(), o.len(), "tensor shapes");
+        soft_update_tensor(t, o, tau);
+    }
+}
+
+fn soft_update_tensor(t: &mut [f32], o: &[f32], tau: f32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked above).
+            unsafe { soft_update_avx512(t, o, tau) };
+            return;
         }
+    }
+    soft_update_generic(t, o, tau);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn soft_update_avx512(t: &mut [f32], o: &[f32], tau: f32) {
+    soft_update_generic(t, o, tau);
+}
+
+/// Element-wise, so the vector width never changes a result.
+#[inline(always)]
+fn soft_update_generic(t: &mut [f32], o: &[f32], tau: f32) {
+    for (t, &o) in t.iter_mut().zip(o) {
+        *t = tau * o + (1.0 - tau) * *t;
     }
 }
 

@@ -2,13 +2,15 @@
 //! activation, batched forward with a reusable cache, backward to parameter and input gradients.
 //!
 //! Layout: a batch is a row-major `batch x features` matrix; `W` is `inputs x outputs`, so a
-//! layer is one matrix multiply (`matrixmultiply` through `ndarray::linalg::general_mat_mul`,
-//! single-threaded, hence deterministic). Backward per layer, with `dA` the gradient of the loss
-//! with respect to the layer's output after its activation:
-//! `dZ = dA * act'(A)`, `dW = X^T dZ`, `db = sum_rows dZ`, `dX = dZ W^T`.
+//! layer is one matrix multiply ([`super::gemm`]: AVX-512 kernels with the bias and ReLU fused into
+//! the store, `matrixmultiply` elsewhere; single-threaded, hence deterministic). Backward per
+//! layer, with `dA` the gradient of the loss with respect to the layer's output after its
+//! activation: `dZ = dA * act'(A)`, `dW = X^T dZ`, `db = sum_rows dZ`, `dX = dZ W^T` (the ReLU
+//! derivative of the layer below fused into the store of `dX`).
 
-use ndarray::linalg::general_mat_mul;
-use ndarray::{Array1, Array2, ArrayView2, Axis};
+use ndarray::{Array1, Array2, ArrayView2};
+
+use super::gemm::{gemm, Epilogue};
 use rand_core::Rng;
 
 /// Activation after a layer.
@@ -141,7 +143,8 @@ impl MlpGrads {
 pub struct MlpCache {
     /// `acts[0]` is the input, `acts[i + 1]` the output of layer `i` after its activation.
     acts: Vec<Array2<f32>>,
-    /// `delta[i]`: gradient of the loss with respect to `acts[i]`.
+    /// `delta[i]`: gradient of the loss with respect to `acts[i]` (for hidden layers, after
+    /// backward, with respect to the layer's value before its ReLU); empty until a backward.
     delta: Vec<Array2<f32>>,
 }
 
@@ -150,17 +153,22 @@ impl MlpCache {
         MlpCache::default()
     }
 
+    /// Shapes the activations for `batch` rows, reusing the buffers' memory: a searching tree
+    /// calls the actor with a different batch per level, and forward-only callers never need the
+    /// gradient buffers (those are shaped by [`Mlp::backward`]).
     fn shape_for(&mut self, spec: &MlpSpec, batch: usize) {
         let widths = spec.widths();
-        let fits = self.acts.len() == widths.len()
-            && self
-                .acts
-                .iter()
-                .zip(&widths)
-                .all(|(a, &w)| a.dim() == (batch, w));
-        if !fits {
-            self.acts = widths.iter().map(|&w| Array2::zeros((batch, w))).collect();
-            self.delta = widths.iter().map(|&w| Array2::zeros((batch, w))).collect();
+        self.acts.resize_with(widths.len(), || Array2::zeros((0, 0)));
+        for (a, &w) in self.acts.iter_mut().zip(&widths) {
+            reshape(a, batch, w);
+        }
+    }
+
+    /// Shapes the gradient buffers like the activations.
+    fn shape_deltas(&mut self) {
+        self.delta.resize_with(self.acts.len(), || Array2::zeros((0, 0)));
+        for (d, a) in self.delta.iter_mut().zip(&self.acts) {
+            reshape(d, a.nrows(), a.ncols());
         }
     }
 
@@ -259,14 +267,16 @@ impl Mlp {
             let (before, after) = cache.acts.split_at_mut(i + 1);
             let x = &before[i];
             let z = &mut after[0];
-            // z = b (broadcast), then z += x W: one pass for the bias, one for the activation.
-            for mut row in z.rows_mut() {
-                row.assign(&layer.b);
-            }
-            general_mat_mul(1.0, x, &layer.w, 1.0, z);
+            // z = act(x W + b): bias and ReLU fused into the multiply's store.
             let act = self.activation(i);
-            if act != Activation::Identity {
-                z.mapv_inplace(|v| act.apply(v));
+            let epi = Epilogue {
+                bias: Some(layer.b.as_slice().expect("standard layout")),
+                relu: act == Activation::Relu,
+                relu_grad_of: None,
+            };
+            gemm(x.view(), layer.w.view(), &mut z.view_mut(), epi);
+            if act == Activation::Tanh {
+                z.mapv_inplace(f32::tanh);
             }
         }
     }
@@ -282,25 +292,37 @@ impl Mlp {
         want_input_grad: bool,
     ) {
         let n = self.layers.len();
+        cache.shape_deltas();
         cache.delta[n].assign(&d_out);
+        let head = self.spec.output_activation;
+        if head != Activation::Identity {
+            // dZ = dA * act'(A) for the output layer; below it the ReLU derivative is fused into
+            // the store of dX (so `delta[i]`, 0 < i < n, holds the gradient before the ReLU).
+            ndarray::Zip::from(&mut cache.delta[n])
+                .and(&cache.acts[n])
+                .for_each(|d, &y| *d *= head.derivative_from_output(y));
+        }
         for i in (0..n).rev() {
             let layer = &self.layers[i];
-            let act = self.activation(i);
             let (lower, upper) = cache.delta.split_at_mut(i + 1);
-            let dz = &mut upper[0];
-            if act != Activation::Identity {
-                // dZ = dA * act'(A), in place.
-                ndarray::Zip::from(&mut *dz)
-                    .and(&cache.acts[i + 1])
-                    .for_each(|d, &y| *d *= act.derivative_from_output(y));
-            }
+            let dz = &upper[0];
             if let Some(g) = grads.as_deref_mut() {
                 let gl = &mut g.layers[i];
-                general_mat_mul(1.0, &cache.acts[i].t(), &*dz, 0.0, &mut gl.w);
-                gl.b.assign(&dz.sum_axis(Axis(0)));
+                gemm(
+                    cache.acts[i].t(),
+                    dz.view(),
+                    &mut gl.w.view_mut(),
+                    Epilogue::default(),
+                );
+                column_sums(dz.view(), &mut gl.b);
             }
             if i > 0 || want_input_grad {
-                general_mat_mul(1.0, &*dz, &layer.w.t(), 0.0, &mut lower[i]);
+                // Layers below the first end in a ReLU: fold its derivative into dX's store.
+                let epi = Epilogue {
+                    relu_grad_of: (i > 0).then(|| cache.acts[i].view()),
+                    ..Epilogue::default()
+                };
+                gemm(dz.view(), layer.w.t(), &mut lower[i].view_mut(), epi);
             }
         }
     }
@@ -329,11 +351,35 @@ impl Mlp {
     }
 }
 
+/// Gives `a` the shape `rows x cols`, keeping its allocation where it is large enough (new
+/// entries are zero; callers overwrite every entry before reading).
+fn reshape(a: &mut Array2<f32>, rows: usize, cols: usize) {
+    if a.dim() == (rows, cols) {
+        return;
+    }
+    let (mut v, _) = std::mem::take(a).into_raw_vec_and_offset();
+    v.resize(rows * cols, 0.0);
+    *a = Array2::from_shape_vec((rows, cols), v).expect("length is rows x cols");
+}
+
+/// `out = sum of the rows of `m``, row by row in order (no allocation).
+fn column_sums(m: ArrayView2<f32>, out: &mut Array1<f32>) {
+    out.fill(0.0);
+    for row in m.rows() {
+        *out += &row;
+    }
+}
+
 /// `y += x W` for a row vector `x` and row-major `W` (`x.len() x outputs`), as a sum of scaled
 /// rows (no reductions, so vector width does not change the result). Uses AVX2 when present.
 fn vec_mat_acc(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked above).
+            unsafe { vec_mat_acc_avx512(x, w, outputs, y) };
+            return;
+        }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked above).
             unsafe { vec_mat_acc_avx2(x, w, outputs, y) };
@@ -346,6 +392,12 @@ fn vec_mat_acc(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn vec_mat_acc_avx2(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
+    vec_mat_acc_generic(x, w, outputs, y);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn vec_mat_acc_avx512(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
     vec_mat_acc_generic(x, w, outputs, y);
 }
 

@@ -17,6 +17,7 @@
 
 pub mod adam;
 pub mod checkpoint;
+mod gemm;
 pub mod loss;
 pub mod mlp;
 
