@@ -319,7 +319,10 @@ fn update_measurements(
     let rate_note = |median_ns: f64| {
         let gflops = flops / median_ns;
         let of_peak = peak.map_or(String::new(), |p| {
-            format!(" ({:.1} % of the measured {p:.1} GFLOP/s FMA peak)", 100.0 * gflops / p)
+            format!(
+                " ({:.1} % of the measured {p:.1} GFLOP/s FMA peak)",
+                100.0 * gflops / p
+            )
         });
         format!(
             ", {gflops:.1} GFLOP/s{of_peak}; {:.3} GFLOP per update, {shape}",

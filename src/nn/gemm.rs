@@ -29,7 +29,12 @@ pub(crate) struct Epilogue<'a> {
 
 /// `C = A B` followed by `epi`; `A` and `B` may have any strides (transposed views), `C` must be
 /// in standard (row-major, contiguous) layout.
-pub(crate) fn gemm(a: ArrayView2<f32>, b: ArrayView2<f32>, c: &mut ArrayViewMut2<f32>, epi: Epilogue) {
+pub(crate) fn gemm(
+    a: ArrayView2<f32>,
+    b: ArrayView2<f32>,
+    c: &mut ArrayViewMut2<f32>,
+    epi: Epilogue,
+) {
     let (m, k) = a.dim();
     let n = b.ncols();
     assert_eq!(b.nrows(), k, "inner dimensions");
@@ -365,7 +370,10 @@ mod avx512 {
         let mut acc = [_mm512_setzero_ps(); 4];
         let full = k / 16;
         for q in 0..full {
-            let (xv, yv) = (_mm512_loadu_ps(x.add(16 * q)), _mm512_loadu_ps(y.add(16 * q)));
+            let (xv, yv) = (
+                _mm512_loadu_ps(x.add(16 * q)),
+                _mm512_loadu_ps(y.add(16 * q)),
+            );
             acc[q % 4] = _mm512_fmadd_ps(xv, yv, acc[q % 4]);
         }
         let rest = k - 16 * full;
@@ -404,7 +412,8 @@ mod avx512 {
                 let out = ct.add(j * m);
                 for q in 0..full {
                     let o = out.add(16 * q);
-                    let v = _mm512_fmadd_ps(s, _mm512_loadu_ps(col.add(16 * q)), _mm512_loadu_ps(o));
+                    let v =
+                        _mm512_fmadd_ps(s, _mm512_loadu_ps(col.add(16 * q)), _mm512_loadu_ps(o));
                     _mm512_storeu_ps(o, v);
                 }
                 if tail != 0 {
@@ -461,10 +470,26 @@ mod tests {
     }
 
     fn check(m: usize, k: usize, n: usize, transpose_a: bool, transpose_b: bool) {
-        let a_store = if transpose_a { matrix(k, m, 1) } else { matrix(m, k, 1) };
-        let b_store = if transpose_b { matrix(n, k, 2) } else { matrix(k, n, 2) };
-        let a = if transpose_a { a_store.t() } else { a_store.view() };
-        let b = if transpose_b { b_store.t() } else { b_store.view() };
+        let a_store = if transpose_a {
+            matrix(k, m, 1)
+        } else {
+            matrix(m, k, 1)
+        };
+        let b_store = if transpose_b {
+            matrix(n, k, 2)
+        } else {
+            matrix(k, n, 2)
+        };
+        let a = if transpose_a {
+            a_store.t()
+        } else {
+            a_store.view()
+        };
+        let b = if transpose_b {
+            b_store.t()
+        } else {
+            b_store.view()
+        };
         let bias = matrix(1, n, 3).into_raw_vec_and_offset().0;
         let mask = matrix(m, n, 4);
         let epilogues = [

@@ -158,7 +158,8 @@ impl MlpCache {
     /// gradient buffers (those are shaped by [`Mlp::backward`]).
     fn shape_for(&mut self, spec: &MlpSpec, batch: usize) {
         let widths = spec.widths();
-        self.acts.resize_with(widths.len(), || Array2::zeros((0, 0)));
+        self.acts
+            .resize_with(widths.len(), || Array2::zeros((0, 0)));
         for (a, &w) in self.acts.iter_mut().zip(&widths) {
             reshape(a, batch, w);
         }
@@ -166,7 +167,8 @@ impl MlpCache {
 
     /// Shapes the gradient buffers like the activations.
     fn shape_deltas(&mut self) {
-        self.delta.resize_with(self.acts.len(), || Array2::zeros((0, 0)));
+        self.delta
+            .resize_with(self.acts.len(), || Array2::zeros((0, 0)));
         for (d, a) in self.delta.iter_mut().zip(&self.acts) {
             reshape(d, a.nrows(), a.ncols());
         }
