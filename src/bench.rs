@@ -148,6 +148,12 @@ pub fn filled_agent(algorithm: &str, n: usize) -> Box<dyn Agent> {
         "ddpg" => Box::new(Ddpg::new(DdpgConfig::default(), OBS_DIM, 1).expect("paper defaults")),
         _ => Box::new(Sac::new(SacConfig::default(), OBS_DIM, 1).expect("paper defaults")),
     };
+    fill_replay(agent.as_mut(), n);
+    agent
+}
+
+/// Stores `n` deterministic random transitions in `agent`'s replay buffer.
+fn fill_replay(agent: &mut dyn Agent, n: usize) {
     let xs = action_stream(11, n * 8);
     for c in xs.chunks_exact(8) {
         let f = |x: f64| x as f32;
@@ -159,7 +165,6 @@ pub fn filled_agent(algorithm: &str, n: usize) -> Box<dyn Agent> {
             done: c[7] > 0.95,
         });
     }
-    agent
 }
 
 /// Matrix-multiply FLOPs (2 per multiply-add) of one DDPG update, the paper's networks:
@@ -311,6 +316,50 @@ fn nn_topic() -> Vec<Measurement> {
     level.median /= 1e3;
     level.p99 /= 1e3;
     out.push(level);
+    #[cfg(feature = "tch")]
+    {
+        out.extend(tch_nn_measurements(tch::Device::Cpu, "tch"));
+        if tch::Cuda::is_available() {
+            out.extend(tch_nn_measurements(tch::Device::Cuda(0), "tch cuda"));
+        }
+    }
+    out
+}
+
+/// The `nn` topic's DDPG lines on the libtorch backend (feature `tch`; on the CPU one thread,
+/// like the ndarray lines), so that both backends are measured on the same machine.
+#[cfg(feature = "tch")]
+fn tch_nn_measurements(device: tch::Device, label: &str) -> Vec<Measurement> {
+    use crate::nn::TchMlp;
+    let hidden = crate::agents::PAPER_HIDDEN;
+    let mut ddpg = Ddpg::<TchMlp>::on_device(DdpgConfig::default(), OBS_DIM, 1, &device)
+        .expect("paper defaults");
+    fill_replay(&mut ddpg, 10_000);
+    let mut out = update_measurements(
+        &format!("{label} ddpg update (batch 256, 4x256)"),
+        &mut ddpg,
+        ddpg_update_flops(OBS_DIM, &hidden, 256),
+    );
+    let obs = [0.3_f32, 0.5, 0.2];
+    out.push(in_us(measure_ns(
+        &format!("{label} ddpg actor forward (batch 1, 4x256)"),
+        2000,
+        20,
+        || {
+            black_box(ddpg.greedy(black_box(&obs)));
+        },
+    )));
+    let rows =
+        ndarray::Array2::from_shape_fn((256, OBS_DIM), |(r, c)| ((r * 7 + c) % 13) as f32 / 13.0);
+    let mut cache = crate::nn::MlpCache::new();
+    out.push(in_us(measure_ns(
+        &format!("{label} ddpg actor forward (batch 256, 4x256)"),
+        300,
+        5,
+        || {
+            black_box(ddpg.greedy_batch(rows.view(), &mut cache));
+        },
+    )));
     out
 }
 

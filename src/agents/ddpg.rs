@@ -3,6 +3,10 @@
 //! (eqs. 7-8), hyperparameters of `table2`. The update is [`Ddpg::gradients`] (eqs. 9-10 and the
 //! deterministic policy gradient) followed by the Adam steps and soft updates in
 //! [`Agent::update`].
+//!
+//! Generic over the network backend ([`Network`]): `Ddpg` (the default, `Ddpg<Mlp>`) runs on
+//! ndarray, `Ddpg<TchMlp>` on libtorch (cargo feature `tch`); both draw their initial weights
+//! and every random number from the same seeded RNG, so one seed gives the same agent on both.
 
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand_chacha::ChaCha8Rng;
@@ -16,7 +20,7 @@ use super::{
 };
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::loss::mse;
-use crate::nn::{soft_update, Activation, Adam, AdamConfig, FlushToZero, Mlp, MlpCache, MlpGrads};
+use crate::nn::{Activation, AdamConfig, FlushToZero, Mlp, MlpCache, MlpGrads, Network};
 
 /// DDPG hyperparameters; `Default` is the paper's (`table1`, `table2`).
 #[derive(Debug, Clone, PartialEq)]
@@ -68,43 +72,68 @@ impl DdpgConfig {
 
 /// The four networks.
 #[derive(Debug, Clone, PartialEq)]
-pub struct DdpgNets {
-    pub actor: Mlp,
-    pub actor_target: Mlp,
-    pub critic: Mlp,
-    pub critic_target: Mlp,
+pub struct DdpgNets<N = Mlp> {
+    pub actor: N,
+    pub actor_target: N,
+    pub critic: N,
+    pub critic_target: N,
 }
 
 /// Buffers reused by every update (no allocation once warm).
 #[derive(Debug, Clone)]
-struct Work {
+struct Work<N: Network> {
     batch: Minibatch,
-    actor: MlpCache,
-    actor_target: MlpCache,
-    critic: MlpCache,
-    critic_target: MlpCache,
-    critic_at_mu: MlpCache,
-    actor_grads: MlpGrads,
-    critic_grads: MlpGrads,
+    actor: N::Cache,
+    actor_target: N::Cache,
+    critic: N::Cache,
+    critic_target: N::Cache,
+    critic_at_mu: N::Cache,
+    actor_grads: N::Grads,
+    critic_grads: N::Grads,
 }
 
-/// A DDPG agent.
+/// A DDPG agent on the network backend `N`.
 #[derive(Debug, Clone)]
-pub struct Ddpg {
+pub struct Ddpg<N: Network = Mlp> {
     config: DdpgConfig,
     obs_dim: usize,
-    pub nets: DdpgNets,
-    actor_opt: Adam,
-    critic_opt: Adam,
+    pub nets: DdpgNets<N>,
+    actor_opt: N::Optimizer,
+    critic_opt: N::Optimizer,
     replay: ReplayBuffer,
     noise: Noise,
     rng: ChaCha8Rng,
-    work: Work,
+    work: Work<N>,
 }
 
-impl Ddpg {
-    /// A fresh agent; all initial weights and every later random draw come from `seed`.
+/// Both DDPG losses on a minibatch and their gradients in the ndarray layout
+/// ([`Ddpg::gradients_on`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DdpgGradients {
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub critic: MlpGrads,
+    pub actor: MlpGrads,
+}
+
+impl Ddpg<Mlp> {
+    /// A fresh agent on the ndarray backend; all initial weights and every later random draw
+    /// come from `seed`.
     pub fn new(config: DdpgConfig, obs_dim: usize, seed: u64) -> Result<Ddpg, String> {
+        Ddpg::on_device(config, obs_dim, seed, &())
+    }
+}
+
+impl<N: Network> Ddpg<N> {
+    /// A fresh agent on backend `N` and `device`. The weights are drawn as ndarray [`Mlp`]s from
+    /// the seeded RNG and copied to the backend, so the same seed gives the same initial agent
+    /// on every backend.
+    pub fn on_device(
+        config: DdpgConfig,
+        obs_dim: usize,
+        seed: u64,
+        device: &N::Device,
+    ) -> Result<Ddpg<N>, String> {
         config.check()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let actor = Mlp::new(spec(obs_dim, &config.hidden, 1, Activation::Tanh), &mut rng);
@@ -112,19 +141,20 @@ impl Ddpg {
             spec(obs_dim + 1, &config.hidden, 1, Activation::Identity),
             &mut rng,
         );
+        let (actor, critic) = (N::from_mlp(&actor, device), N::from_mlp(&critic, device));
         let work = Work {
             batch: Minibatch::zeros(config.batch_size, obs_dim),
-            actor: MlpCache::new(),
-            actor_target: MlpCache::new(),
-            critic: MlpCache::new(),
-            critic_target: MlpCache::new(),
-            critic_at_mu: MlpCache::new(),
+            actor: N::Cache::default(),
+            actor_target: N::Cache::default(),
+            critic: N::Cache::default(),
+            critic_target: N::Cache::default(),
+            critic_at_mu: N::Cache::default(),
             actor_grads: actor.zero_grads(),
             critic_grads: critic.zero_grads(),
         };
         Ok(Ddpg {
-            actor_opt: Adam::for_mlp(AdamConfig::with_lr(config.actor_lr), &actor),
-            critic_opt: Adam::for_mlp(AdamConfig::with_lr(config.critic_lr), &critic),
+            actor_opt: actor.adam(AdamConfig::with_lr(config.actor_lr)),
+            critic_opt: critic.adam(AdamConfig::with_lr(config.critic_lr)),
             replay: ReplayBuffer::new(obs_dim, config.replay_capacity),
             noise: Noise::new(config.noise),
             nets: DdpgNets {
@@ -155,19 +185,27 @@ impl Ddpg {
         // Eq. (10): y = r + gamma (1 - d) Q'(s', mu'(s')), from the target networks.
         let a_next = nets
             .actor_target
-            .forward(b.next_obs.view(), &mut w.actor_target);
-        let a_next = a_next.column(0).to_owned();
-        let input = w.critic_target.input_mut(nets.critic_target.spec(), n);
-        critic_input(input, b.next_obs.view(), a_next.view());
-        nets.critic_target.forward_prepared(&mut w.critic_target);
-        let q_next = w.critic_target.output().column(0).to_owned();
+            .forward(b.next_obs.view(), &mut w.actor_target)
+            .column(0)
+            .to_owned();
+        let q_next = nets
+            .critic_target
+            .forward_filled(
+                n,
+                |input| critic_input(input, b.next_obs.view(), a_next.view()),
+                &mut w.critic_target,
+            )
+            .column(0)
+            .to_owned();
         let y = &b.reward + &((1.0 - &b.done) * &q_next * gamma);
 
         // Eq. (9): critic loss mean (Q(s, a) - y)^2 over the minibatch.
-        let input = w.critic.input_mut(nets.critic.spec(), n);
-        critic_input(input, b.obs.view(), b.action.view());
-        nets.critic.forward_prepared(&mut w.critic);
-        let (critic_loss, d_q) = mse(w.critic.output(), y.insert_axis(Axis(1)).view());
+        let q = nets.critic.forward_filled(
+            n,
+            |input| critic_input(input, b.obs.view(), b.action.view()),
+            &mut w.critic,
+        );
+        let (critic_loss, d_q) = mse(q, y.insert_axis(Axis(1)).view());
         nets.critic
             .backward(&mut w.critic, d_q.view(), Some(&mut w.critic_grads), false);
 
@@ -178,16 +216,16 @@ impl Ddpg {
             .forward(b.obs.view(), &mut w.actor)
             .column(0)
             .to_owned();
-        let input = w.critic_at_mu.input_mut(nets.critic.spec(), n);
-        critic_input(input, b.obs.view(), mu.view());
-        nets.critic.forward_prepared(&mut w.critic_at_mu);
-        let actor_loss = -w.critic_at_mu.output().mean().unwrap_or(0.0);
+        let q_mu = nets.critic.forward_filled(
+            n,
+            |input| critic_input(input, b.obs.view(), mu.view()),
+            &mut w.critic_at_mu,
+        );
+        let actor_loss = -q_mu.mean().unwrap_or(0.0);
         let d_out = Array2::from_elem((n, 1), -1.0 / n as f32);
         nets.critic
             .backward(&mut w.critic_at_mu, d_out.view(), None, true);
-        let d_mu = w
-            .critic_at_mu
-            .input_grad()
+        let d_mu = N::input_grad(&w.critic_at_mu)
             .slice(ndarray::s![.., self.obs_dim..])
             .to_owned();
         nets.actor
@@ -195,10 +233,23 @@ impl Ddpg {
         (critic_loss, actor_loss)
     }
 
+    /// Both losses and their gradients on `batch` from the current weights, without a step (the
+    /// gradient half of [`Agent::update`]; tests compare backends with it).
+    pub fn gradients_on(&mut self, batch: &Minibatch) -> DdpgGradients {
+        self.work.batch.clone_from(batch);
+        let (critic_loss, actor_loss) = self.gradients();
+        DdpgGradients {
+            critic_loss,
+            actor_loss,
+            critic: self.nets.critic.grads_to_mlp(&self.work.critic_grads),
+            actor: self.nets.actor.grads_to_mlp(&self.work.actor_grads),
+        }
+    }
+
     /// Both losses on a batch from the current weights (forward only; tests and diagnostics).
     pub fn losses(&self, b: &Minibatch) -> (f32, f32) {
         let n = b.len();
-        let (mut ca, mut cb) = (MlpCache::new(), MlpCache::new());
+        let (mut ca, mut cb) = (N::Cache::default(), N::Cache::default());
         let a_next = self
             .nets
             .actor_target
@@ -225,7 +276,7 @@ impl Ddpg {
     }
 }
 
-impl Agent for Ddpg {
+impl<N: Network> Agent for Ddpg<N> {
     fn actor_lr(&self) -> f32 {
         self.config.actor_lr
     }
@@ -249,11 +300,13 @@ impl Agent for Ddpg {
     }
 
     fn greedy(&self, obs: &[f32]) -> f32 {
-        self.nets.actor.forward_one(obs, &mut Vec::new())[0]
+        self.nets.actor.forward_one(obs)[0]
     }
 
     fn greedy_batch(&self, obs: ArrayView2<f32>, cache: &mut MlpCache) -> Array1<f32> {
-        self.nets.actor.forward(obs, cache).column(0).to_owned()
+        N::with_agent_cache(cache, |c| {
+            self.nets.actor.forward(obs, c).column(0).to_owned()
+        })
     }
 
     fn sample_actions(&mut self, obs: &[f32], w: usize) -> Vec<f32> {
@@ -269,7 +322,9 @@ impl Agent for Ddpg {
         w: usize,
         cache: &mut MlpCache,
     ) -> Vec<f32> {
-        let mu = self.nets.actor.forward(obs, cache).column(0).to_owned();
+        let mu = N::with_agent_cache(cache, |c| {
+            self.nets.actor.forward(obs, c).column(0).to_owned()
+        });
         let mut out = Vec::with_capacity(mu.len() * w);
         for m in mu {
             out.extend((0..w).map(|_| (m + self.noise.peek(&mut self.rng)).clamp(-1.0, 1.0)));
@@ -289,21 +344,12 @@ impl Agent for Ddpg {
         let _ftz = FlushToZero::new();
         self.replay.sample_into(&mut self.rng, &mut self.work.batch);
         let (critic_loss, actor_loss) = self.gradients();
-        self.critic_opt
-            .step_mlp(&mut self.nets.critic, &self.work.critic_grads);
-        self.actor_opt
-            .step_mlp(&mut self.nets.actor, &self.work.actor_grads);
+        let (nets, w, tau) = (&mut self.nets, &self.work, self.config.tau);
+        nets.critic.adam_step(&mut self.critic_opt, &w.critic_grads);
+        nets.actor.adam_step(&mut self.actor_opt, &w.actor_grads);
         // theta' <- tau theta + (1 - tau) theta' for both targets.
-        soft_update(
-            &mut self.nets.critic_target,
-            &self.nets.critic,
-            self.config.tau,
-        );
-        soft_update(
-            &mut self.nets.actor_target,
-            &self.nets.actor,
-            self.config.tau,
-        );
+        nets.critic_target.soft_update(&nets.critic, tau);
+        nets.actor_target.soft_update(&nets.actor, tau);
         UpdateStats {
             critic_loss,
             actor_loss,
@@ -313,27 +359,41 @@ impl Agent for Ddpg {
 
     fn checkpoint(&self) -> TensorStore {
         let mut s = TensorStore::new();
-        s.put_mlp("actor", &self.nets.actor);
-        s.put_mlp("actor_target", &self.nets.actor_target);
-        s.put_mlp("critic", &self.nets.critic);
-        s.put_mlp("critic_target", &self.nets.critic_target);
-        s.put_adam("actor", &self.actor_opt);
-        s.put_adam("critic", &self.critic_opt);
+        let n = &self.nets;
+        s.put_mlp("actor", &n.actor.to_mlp());
+        s.put_mlp("actor_target", &n.actor_target.to_mlp());
+        s.put_mlp("critic", &n.critic.to_mlp());
+        s.put_mlp("critic_target", &n.critic_target.to_mlp());
+        s.put_adam("actor", &N::adam_to_cpu(&self.actor_opt));
+        s.put_adam("critic", &N::adam_to_cpu(&self.critic_opt));
         put_header(&mut s, "ddpg", self.obs_dim, &self.config);
         s
     }
 
     fn restore(&mut self, s: &TensorStore) -> Result<(), String> {
         check_header(s, "ddpg", self.obs_dim)?;
-        let mut nets = self.nets.clone();
-        let (mut a, mut c) = (self.actor_opt.clone(), self.critic_opt.clone());
+        // Load everything into ndarray copies first, so a bad file changes nothing.
+        let n = &self.nets;
+        let mut nets = DdpgNets {
+            actor: n.actor.to_mlp().into_owned(),
+            actor_target: n.actor_target.to_mlp().into_owned(),
+            critic: n.critic.to_mlp().into_owned(),
+            critic_target: n.critic_target.to_mlp().into_owned(),
+        };
+        let mut a = N::adam_to_cpu(&self.actor_opt).into_owned();
+        let mut c = N::adam_to_cpu(&self.critic_opt).into_owned();
         s.load_mlp("actor", &mut nets.actor)?;
         s.load_mlp("actor_target", &mut nets.actor_target)?;
         s.load_mlp("critic", &mut nets.critic)?;
         s.load_mlp("critic_target", &mut nets.critic_target)?;
         s.load_adam("actor", &mut a)?;
         s.load_adam("critic", &mut c)?;
-        (self.nets, self.actor_opt, self.critic_opt) = (nets, a, c);
+        self.nets.actor.load_mlp(&nets.actor);
+        self.nets.actor_target.load_mlp(&nets.actor_target);
+        self.nets.critic.load_mlp(&nets.critic);
+        self.nets.critic_target.load_mlp(&nets.critic_target);
+        N::adam_load(&mut self.actor_opt, &a);
+        N::adam_load(&mut self.critic_opt, &c);
         Ok(())
     }
 }

@@ -18,10 +18,10 @@ pub mod sac;
 
 use ndarray::{Array1, ArrayView2};
 
-pub use ddpg::{Ddpg, DdpgConfig};
+pub use ddpg::{Ddpg, DdpgConfig, DdpgGradients};
 pub use noise::{Noise, NoiseConfig};
 pub use replay::{Experience, Minibatch, ReplayBuffer};
-pub use sac::{Sac, SacConfig, Temperature};
+pub use sac::{Sac, SacConfig, SacGradients, Temperature};
 
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Activation, MlpCache, MlpSpec};
@@ -139,19 +139,20 @@ pub(crate) fn critic_input(
 }
 
 /// Q(s, a) of a critic for a batch: one column of outputs.
-pub(crate) fn critic_forward(
-    critic: &crate::nn::Mlp,
+pub(crate) fn critic_forward<N: crate::nn::Network>(
+    critic: &N,
     obs: ArrayView2<f32>,
     action: &Array1<f32>,
-    cache: &mut MlpCache,
+    cache: &mut N::Cache,
 ) -> Array1<f32> {
-    critic_input(
-        cache.input_mut(critic.spec(), obs.nrows()),
-        obs,
-        action.view(),
-    );
-    critic.forward_prepared(cache);
-    cache.output().column(0).to_owned()
+    critic
+        .forward_filled(
+            obs.nrows(),
+            |input| critic_input(input, obs, action.view()),
+            cache,
+        )
+        .column(0)
+        .to_owned()
 }
 
 /// Checkpoint header: `format`, `algorithm`, `obs_dim` and the hyperparameters (`config`, as

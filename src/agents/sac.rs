@@ -16,6 +16,9 @@
 //! - alpha (optional automatic tuning, Haarnoja et al. 2018b): `J = -log alpha (log pi + H_target)`.
 //!
 //! Hyperparameters of `table2`: policy 1e-5, value 1e-3, soft Q 3e-5, gamma 0.99, tau 1e-2.
+//!
+//! Generic over the network backend ([`Network`]) like DDPG: `Sac` is `Sac<Mlp>` (ndarray),
+//! `Sac<TchMlp>` runs the networks on libtorch (cargo feature `tch`) with the same RNG streams.
 
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand_chacha::ChaCha8Rng;
@@ -28,7 +31,7 @@ use super::{
 };
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::loss::mse;
-use crate::nn::{soft_update, Activation, Adam, AdamConfig, FlushToZero, Mlp, MlpCache, MlpGrads};
+use crate::nn::{Activation, Adam, AdamConfig, FlushToZero, Mlp, MlpCache, MlpGrads, Network};
 
 pub const LOG_STD_MIN: f32 = -20.0;
 pub const LOG_STD_MAX: f32 = 2.0;
@@ -110,48 +113,60 @@ impl SacConfig {
 
 /// The five networks.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SacNets {
+pub struct SacNets<N = Mlp> {
     /// Outputs (mean, log_std) of the pre-squash Gaussian.
-    pub policy: Mlp,
-    pub q1: Mlp,
-    pub q2: Mlp,
-    pub v: Mlp,
-    pub v_target: Mlp,
+    pub policy: N,
+    pub q1: N,
+    pub q2: N,
+    pub v: N,
+    pub v_target: N,
 }
 
 #[derive(Debug, Clone)]
-struct Work {
+struct Work<N: Network> {
     batch: Minibatch,
     /// The reparameterisation noise of the policy samples, one per row.
     eps: Array1<f32>,
-    policy: MlpCache,
-    q1: MlpCache,
-    q2: MlpCache,
-    q1_pi: MlpCache,
-    q2_pi: MlpCache,
-    v: MlpCache,
-    v_target: MlpCache,
-    policy_grads: MlpGrads,
-    q1_grads: MlpGrads,
-    q2_grads: MlpGrads,
-    v_grads: MlpGrads,
+    policy: N::Cache,
+    q1: N::Cache,
+    q2: N::Cache,
+    q1_pi: N::Cache,
+    q2_pi: N::Cache,
+    v: N::Cache,
+    v_target: N::Cache,
+    policy_grads: N::Grads,
+    q1_grads: N::Grads,
+    q2_grads: N::Grads,
+    v_grads: N::Grads,
 }
 
-/// A SAC agent.
+/// A SAC agent on the network backend `N`.
 #[derive(Debug, Clone)]
-pub struct Sac {
+pub struct Sac<N: Network = Mlp> {
     config: SacConfig,
     obs_dim: usize,
-    pub nets: SacNets,
-    policy_opt: Adam,
-    q1_opt: Adam,
-    q2_opt: Adam,
-    v_opt: Adam,
+    pub nets: SacNets<N>,
+    policy_opt: N::Optimizer,
+    q1_opt: N::Optimizer,
+    q2_opt: N::Optimizer,
+    v_opt: N::Optimizer,
+    /// The scalar temperature stays on the host.
     log_alpha: f32,
     alpha_opt: Adam,
     replay: ReplayBuffer,
     rng: ChaCha8Rng,
-    work: Work,
+    work: Work<N>,
+}
+
+/// SAC's losses and the gradients of its four trained networks in the ndarray layout
+/// ([`Sac::gradients_on`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SacGradients {
+    pub stats: UpdateStats,
+    pub policy: MlpGrads,
+    pub q1: MlpGrads,
+    pub q2: MlpGrads,
+    pub v: MlpGrads,
 }
 
 /// One squashed-Gaussian sample: the action, its log-probability and whether log_std was clamped.
@@ -194,8 +209,23 @@ pub fn squash_grad(s: &Squashed, eps: f32, alpha: f32, dq_da: f32) -> (f32, f32)
     (d_mean, d_log_std)
 }
 
-impl Sac {
+impl Sac<Mlp> {
+    /// A fresh agent on the ndarray backend; all initial weights and every later random draw
+    /// come from `seed`.
     pub fn new(config: SacConfig, obs_dim: usize, seed: u64) -> Result<Sac, String> {
+        Sac::on_device(config, obs_dim, seed, &())
+    }
+}
+
+impl<N: Network> Sac<N> {
+    /// A fresh agent on backend `N` and `device`, with the weights drawn as ndarray [`Mlp`]s
+    /// from the seeded RNG (the same initial agent on every backend).
+    pub fn on_device(
+        config: SacConfig,
+        obs_dim: usize,
+        seed: u64,
+        device: &N::Device,
+    ) -> Result<Sac<N>, String> {
         config.check()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let h = &config.hidden;
@@ -203,6 +233,7 @@ impl Sac {
         let q1 = Mlp::new(spec(obs_dim + 1, h, 1, Activation::Identity), &mut rng);
         let q2 = Mlp::new(spec(obs_dim + 1, h, 1, Activation::Identity), &mut rng);
         let v = Mlp::new(spec(obs_dim, h, 1, Activation::Identity), &mut rng);
+        let [policy, q1, q2, v] = [policy, q1, q2, v].map(|m| N::from_mlp(&m, device));
         let (alpha0, alpha_lr) = match config.temperature {
             Temperature::Fixed(a) => (a, 1e-3),
             Temperature::Auto { initial, lr, .. } => (initial, lr),
@@ -211,23 +242,23 @@ impl Sac {
         let work = Work {
             batch: Minibatch::zeros(n, obs_dim),
             eps: Array1::zeros(n),
-            policy: MlpCache::new(),
-            q1: MlpCache::new(),
-            q2: MlpCache::new(),
-            q1_pi: MlpCache::new(),
-            q2_pi: MlpCache::new(),
-            v: MlpCache::new(),
-            v_target: MlpCache::new(),
+            policy: N::Cache::default(),
+            q1: N::Cache::default(),
+            q2: N::Cache::default(),
+            q1_pi: N::Cache::default(),
+            q2_pi: N::Cache::default(),
+            v: N::Cache::default(),
+            v_target: N::Cache::default(),
             policy_grads: policy.zero_grads(),
             q1_grads: q1.zero_grads(),
             q2_grads: q2.zero_grads(),
             v_grads: v.zero_grads(),
         };
         Ok(Sac {
-            policy_opt: Adam::for_mlp(AdamConfig::with_lr(config.policy_lr), &policy),
-            q1_opt: Adam::for_mlp(AdamConfig::with_lr(config.q_lr), &q1),
-            q2_opt: Adam::for_mlp(AdamConfig::with_lr(config.q_lr), &q2),
-            v_opt: Adam::for_mlp(AdamConfig::with_lr(config.value_lr), &v),
+            policy_opt: policy.adam(AdamConfig::with_lr(config.policy_lr)),
+            q1_opt: q1.adam(AdamConfig::with_lr(config.q_lr)),
+            q2_opt: q2.adam(AdamConfig::with_lr(config.q_lr)),
+            v_opt: v.adam(AdamConfig::with_lr(config.value_lr)),
             log_alpha: alpha0.max(f32::MIN_POSITIVE).ln(),
             alpha_opt: Adam::new(AdamConfig::with_lr(alpha_lr), &[1]),
             replay: ReplayBuffer::new(obs_dim, config.replay_capacity),
@@ -283,8 +314,8 @@ impl Sac {
 
         // H(5): J_V = mean (V(s) - [min Q(s, a_pi) - alpha log pi])^2.
         let v_target_values = &q_min - &(&log_pi * alpha);
-        nets.v.forward(b.obs.view(), &mut w.v);
-        let (value_loss, d_v) = mse(w.v.output(), v_target_values.insert_axis(Axis(1)).view());
+        let v = nets.v.forward(b.obs.view(), &mut w.v);
+        let (value_loss, d_v) = mse(v, v_target_values.insert_axis(Axis(1)).view());
         nets.v
             .backward(&mut w.v, d_v.view(), Some(&mut w.v_grads), false);
 
@@ -300,8 +331,8 @@ impl Sac {
             (&nets.q1, &mut w.q1, &mut w.q1_grads),
             (&nets.q2, &mut w.q2, &mut w.q2_grads),
         ] {
-            critic_forward(net, b.obs.view(), &b.action, cache);
-            let (loss, d_q) = mse(cache.output(), q_hat.view());
+            let q = critic_forward(net, b.obs.view(), &b.action, cache);
+            let (loss, d_q) = mse(q.insert_axis(Axis(1)).view(), q_hat.view());
             net.backward(cache, d_q.view(), Some(grads), false);
             critic_loss += 0.5 * loss;
         }
@@ -323,7 +354,7 @@ impl Sac {
             };
             let d_out = Array2::from_shape_fn((n, 1), |(r, _)| f32::from(u8::from(is_min(r))));
             net.backward(cache, d_out.view(), None, true);
-            dq_da += &cache.input_grad().column(d);
+            dq_da += &N::input_grad(cache).column(d);
         }
         let mut d_head = Array2::<f32>::zeros((n, 2));
         for (r, s) in samples.iter().enumerate() {
@@ -354,11 +385,28 @@ impl Sac {
         (stats, d_log_alpha)
     }
 
+    /// All SAC gradients on `batch` with reparameterisation noise `eps`, from the current
+    /// weights, without a step (the gradient half of [`Agent::update`]; tests compare backends
+    /// with it).
+    pub fn gradients_on(&mut self, batch: &Minibatch, eps: &Array1<f32>) -> SacGradients {
+        self.work.batch.clone_from(batch);
+        self.work.eps.clone_from(eps);
+        let (stats, _) = self.gradients();
+        let (n, w) = (&self.nets, &self.work);
+        SacGradients {
+            stats,
+            policy: n.policy.grads_to_mlp(&w.policy_grads),
+            q1: n.q1.grads_to_mlp(&w.q1_grads),
+            q2: n.q2.grads_to_mlp(&w.q2_grads),
+            v: n.v.grads_to_mlp(&w.v_grads),
+        }
+    }
+
     /// (J_V, J_Q1, J_Q2, J_pi) on a batch with noise `eps`, forward only (tests, diagnostics).
     pub fn losses(&self, b: &Minibatch, eps: &Array1<f32>) -> (f32, f32, f32, f32) {
         let n = b.len() as f32;
         let alpha = self.alpha();
-        let mut c = MlpCache::new();
+        let mut c = N::Cache::default();
         let head = self.nets.policy.forward(b.obs.view(), &mut c).to_owned();
         let s: Vec<Squashed> = (0..b.len())
             .map(|r| squash(head[[r, 0]], head[[r, 1]], eps[r]))
@@ -384,7 +432,7 @@ impl Sac {
             .column(0)
             .to_owned();
         let q_hat = &b.reward + &((1.0 - &b.done) * &v_next * self.config.gamma);
-        let j_q = |net: &Mlp, c: &mut MlpCache| {
+        let j_q = |net: &N, c: &mut N::Cache| {
             (&critic_forward(net, b.obs.view(), &b.action, c) - &q_hat)
                 .mapv(|x| x * x)
                 .sum()
@@ -402,12 +450,12 @@ impl Sac {
     }
 
     fn head(&self, obs: &[f32]) -> (f32, f32) {
-        let out = self.nets.policy.forward_one(obs, &mut Vec::new());
+        let out = self.nets.policy.forward_one(obs);
         (out[0], out[1])
     }
 }
 
-impl Agent for Sac {
+impl<N: Network> Agent for Sac<N> {
     fn actor_lr(&self) -> f32 {
         self.config.policy_lr
     }
@@ -432,11 +480,9 @@ impl Agent for Sac {
     }
 
     fn greedy_batch(&self, obs: ArrayView2<f32>, cache: &mut MlpCache) -> Array1<f32> {
-        self.nets
-            .policy
-            .forward(obs, cache)
-            .column(0)
-            .mapv(f32::tanh)
+        N::with_agent_cache(cache, |c| {
+            self.nets.policy.forward(obs, c).column(0).mapv(f32::tanh)
+        })
     }
 
     fn sample_actions(&mut self, obs: &[f32], w: usize) -> Vec<f32> {
@@ -452,7 +498,7 @@ impl Agent for Sac {
         w: usize,
         cache: &mut MlpCache,
     ) -> Vec<f32> {
-        let head = self.nets.policy.forward(obs, cache).to_owned();
+        let head = N::with_agent_cache(cache, |c| self.nets.policy.forward(obs, c).to_owned());
         let mut out = Vec::with_capacity(head.nrows() * w);
         for row in head.rows() {
             let (mean, log_std) = (row[0], row[1]);
@@ -477,10 +523,10 @@ impl Agent for Sac {
         self.draw_eps();
         let (stats, d_log_alpha) = self.gradients();
         let (n, w) = (&mut self.nets, &self.work);
-        self.v_opt.step_mlp(&mut n.v, &w.v_grads);
-        self.q1_opt.step_mlp(&mut n.q1, &w.q1_grads);
-        self.q2_opt.step_mlp(&mut n.q2, &w.q2_grads);
-        self.policy_opt.step_mlp(&mut n.policy, &w.policy_grads);
+        n.v.adam_step(&mut self.v_opt, &w.v_grads);
+        n.q1.adam_step(&mut self.q1_opt, &w.q1_grads);
+        n.q2.adam_step(&mut self.q2_opt, &w.q2_grads);
+        n.policy.adam_step(&mut self.policy_opt, &w.policy_grads);
         if let Temperature::Auto { .. } = self.config.temperature {
             let mut p = [self.log_alpha];
             self.alpha_opt.step(
@@ -490,7 +536,7 @@ impl Agent for Sac {
             self.log_alpha = p[0];
         }
         // V' <- tau V + (1 - tau) V'.
-        soft_update(&mut n.v_target, &n.v, self.config.tau);
+        n.v_target.soft_update(&n.v, self.config.tau);
         stats
     }
 
@@ -504,17 +550,17 @@ impl Agent for Sac {
             ("v", &n.v),
             ("v_target", &n.v_target),
         ] {
-            s.put_mlp(name, net);
+            s.put_mlp(name, &net.to_mlp());
         }
         for (name, opt) in [
             ("policy", &self.policy_opt),
             ("q1", &self.q1_opt),
             ("q2", &self.q2_opt),
             ("v", &self.v_opt),
-            ("log_alpha", &self.alpha_opt),
         ] {
-            s.put_adam(name, opt);
+            s.put_adam(name, &N::adam_to_cpu(opt));
         }
+        s.put_adam("log_alpha", &self.alpha_opt);
         s.put("log_alpha".into(), vec![1], &[self.log_alpha]);
         put_header(&mut s, "sac", self.obs_dim, &self.config);
         s
@@ -522,21 +568,39 @@ impl Agent for Sac {
 
     fn restore(&mut self, s: &TensorStore) -> Result<(), String> {
         check_header(s, "sac", self.obs_dim)?;
-        let mut t = self.clone();
-        s.load_mlp("policy", &mut t.nets.policy)?;
-        s.load_mlp("q1", &mut t.nets.q1)?;
-        s.load_mlp("q2", &mut t.nets.q2)?;
-        s.load_mlp("v", &mut t.nets.v)?;
-        s.load_mlp("v_target", &mut t.nets.v_target)?;
-        s.load_adam("policy", &mut t.policy_opt)?;
-        s.load_adam("q1", &mut t.q1_opt)?;
-        s.load_adam("q2", &mut t.q2_opt)?;
-        s.load_adam("v", &mut t.v_opt)?;
-        s.load_adam("log_alpha", &mut t.alpha_opt)?;
-        t.log_alpha = s.get("log_alpha", &[1])?[0];
-        (self.nets, self.log_alpha) = (t.nets, t.log_alpha);
-        (self.policy_opt, self.q1_opt, self.q2_opt) = (t.policy_opt, t.q1_opt, t.q2_opt);
-        (self.v_opt, self.alpha_opt) = (t.v_opt, t.alpha_opt);
+        // Load everything into ndarray copies first, so a bad file changes nothing.
+        let n = &self.nets;
+        let mut nets = [&n.policy, &n.q1, &n.q2, &n.v, &n.v_target].map(|m| m.to_mlp().into_owned());
+        let mut opts = [&self.policy_opt, &self.q1_opt, &self.q2_opt, &self.v_opt]
+            .map(|o| N::adam_to_cpu(o).into_owned());
+        for (name, net) in ["policy", "q1", "q2", "v", "v_target"].iter().zip(&mut nets) {
+            s.load_mlp(name, net)?;
+        }
+        for (name, opt) in ["policy", "q1", "q2", "v"].iter().zip(&mut opts) {
+            s.load_adam(name, opt)?;
+        }
+        let mut alpha_opt = self.alpha_opt.clone();
+        s.load_adam("log_alpha", &mut alpha_opt)?;
+        let log_alpha = s.get("log_alpha", &[1])?[0];
+        let n = &mut self.nets;
+        for (net, loaded) in [&mut n.policy, &mut n.q1, &mut n.q2, &mut n.v, &mut n.v_target]
+            .into_iter()
+            .zip(&nets)
+        {
+            net.load_mlp(loaded);
+        }
+        for (opt, loaded) in [
+            &mut self.policy_opt,
+            &mut self.q1_opt,
+            &mut self.q2_opt,
+            &mut self.v_opt,
+        ]
+        .into_iter()
+        .zip(&opts)
+        {
+            N::adam_load(opt, loaded);
+        }
+        (self.alpha_opt, self.log_alpha) = (alpha_opt, log_alpha);
         Ok(())
     }
 }

@@ -8,6 +8,8 @@
 //! - [`adam`]: the Adam optimiser and the soft (Polyak) target update.
 //! - [`loss`]: mean squared error.
 //! - [`checkpoint`]: safetensors files of weights and optimiser state.
+//! - [`network`]: the [`Network`] trait the agents are generic over, implemented by [`Mlp`] and,
+//!   with the cargo feature `tch`, by `tch_backend::TchMlp` (libtorch, CPU or CUDA).
 //! - [`FlushToZero`]: a per-thread guard that flushes denormals to zero; Adam's second moments
 //!   decay into the denormal range and were measured here to slow an update by an order of
 //!   magnitude without it.
@@ -19,9 +21,15 @@ pub mod adam;
 pub mod checkpoint;
 pub mod loss;
 pub mod mlp;
+pub mod network;
+#[cfg(feature = "tch")]
+pub mod tch_backend;
 
 pub use adam::{soft_update, Adam, AdamConfig};
 pub use mlp::{Activation, Dense, Mlp, MlpCache, MlpGrads, MlpSpec};
+pub use network::Network;
+#[cfg(feature = "tch")]
+pub use tch_backend::{TchAdam, TchCache, TchGrads, TchMlp};
 
 /// One supervised step: forward `x`, MSE to `target`, backward, Adam. Behaviour cloning of the
 /// additional actor (MSE to the recorded actions) is this on a tanh-head [`Mlp`] of any size.
