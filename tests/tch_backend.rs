@@ -69,7 +69,12 @@ fn net(input: usize, hidden: &[usize], output: usize, act: Activation, seed: u64
 }
 
 /// Forward, then backward of `d_out` with parameter and input gradients, on both backends.
-fn compare_pass(what: &str, mlp: &Mlp, x: ArrayView2<f32>, d_out: impl Fn(ArrayView2<f32>) -> Array2<f32>) {
+fn compare_pass(
+    what: &str,
+    mlp: &Mlp,
+    x: ArrayView2<f32>,
+    d_out: impl Fn(ArrayView2<f32>) -> Array2<f32>,
+) {
     let tch = TchMlp::new(mlp, Device::Cpu);
     let mut c_nd = MlpCache::new();
     let mut c_t = <TchMlp as Network>::Cache::default();
@@ -99,7 +104,10 @@ fn forward_and_gradients_match_for_every_layer_type() {
     // (DDPG actor, additional actor); loss: MSE (eqs. 9, 20, H(5), H(7)).
     for (what, m) in [
         ("dense", net(4, &[], 2, Activation::Identity, 3)),
-        ("relu/identity", net(4, &[64, 32], 2, Activation::Identity, 4)),
+        (
+            "relu/identity",
+            net(4, &[64, 32], 2, Activation::Identity, 4),
+        ),
         ("relu/tanh", net(4, &[64, 64, 32], 2, Activation::Tanh, 5)),
     ] {
         compare_pass(&format!("{what} mse"), &m, x.view(), |y| {
@@ -118,7 +126,9 @@ fn the_paper_networks_agree_on_a_full_batch() {
     let critic = net(4, &[256; 4], 1, Activation::Identity, 8);
     let x = uniform(256, 4, 9);
     let y = uniform(256, 1, 10);
-    compare_pass("critic 4x256 mse", &critic, x.view(), |q| mse(q, y.view()).1);
+    compare_pass("critic 4x256 mse", &critic, x.view(), |q| {
+        mse(q, y.view()).1
+    });
     let actor = net(3, &[256; 4], 1, Activation::Tanh, 11);
     let s = uniform(256, 3, 12);
     let d_mu = uniform(256, 1, 13);
@@ -223,7 +233,11 @@ fn whole_ddpg_updates_match_and_checkpoints_cross_backends() {
     assert_nets_close("actor", &nd.nets.actor, &t.nets.actor);
     assert_nets_close("critic", &nd.nets.critic, &t.nets.critic);
     assert_nets_close("actor target", &nd.nets.actor_target, &t.nets.actor_target);
-    assert_nets_close("critic target", &nd.nets.critic_target, &t.nets.critic_target);
+    assert_nets_close(
+        "critic target",
+        &nd.nets.critic_target,
+        &t.nets.critic_target,
+    );
     // Same exploration draws: the RNG streams never touch libtorch.
     let obs = [0.2_f32, 0.4, 0.6];
     assert!(close(nd.greedy(&obs), t.greedy(&obs)));
@@ -239,11 +253,17 @@ fn whole_ddpg_updates_match_and_checkpoints_cross_backends() {
     let mut back = Ddpg::new(config.clone(), 3, 99).unwrap();
     back.restore(&store).unwrap();
     assert_eq!(back.nets.actor, t.nets.actor.to_mlp().into_owned());
-    assert_eq!(back.nets.critic_target, t.nets.critic_target.to_mlp().into_owned());
+    assert_eq!(
+        back.nets.critic_target,
+        t.nets.critic_target.to_mlp().into_owned()
+    );
     let mut t2 = Ddpg::<TchMlp>::on_device(config, 3, 98, &Device::Cpu).unwrap();
     t2.restore(&back.checkpoint()).unwrap();
     assert_eq!(t2.nets.critic.to_mlp(), back.nets.critic.to_mlp());
-    assert_eq!(t2.checkpoint().to_bytes().unwrap(), store.to_bytes().unwrap());
+    assert_eq!(
+        t2.checkpoint().to_bytes().unwrap(),
+        store.to_bytes().unwrap()
+    );
 }
 
 #[test]

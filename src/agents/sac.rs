@@ -570,10 +570,14 @@ impl<N: Network> Agent for Sac<N> {
         check_header(s, "sac", self.obs_dim)?;
         // Load everything into ndarray copies first, so a bad file changes nothing.
         let n = &self.nets;
-        let mut nets = [&n.policy, &n.q1, &n.q2, &n.v, &n.v_target].map(|m| m.to_mlp().into_owned());
+        let mut nets =
+            [&n.policy, &n.q1, &n.q2, &n.v, &n.v_target].map(|m| m.to_mlp().into_owned());
         let mut opts = [&self.policy_opt, &self.q1_opt, &self.q2_opt, &self.v_opt]
             .map(|o| N::adam_to_cpu(o).into_owned());
-        for (name, net) in ["policy", "q1", "q2", "v", "v_target"].iter().zip(&mut nets) {
+        for (name, net) in ["policy", "q1", "q2", "v", "v_target"]
+            .iter()
+            .zip(&mut nets)
+        {
             s.load_mlp(name, net)?;
         }
         for (name, opt) in ["policy", "q1", "q2", "v"].iter().zip(&mut opts) {
@@ -583,9 +587,15 @@ impl<N: Network> Agent for Sac<N> {
         s.load_adam("log_alpha", &mut alpha_opt)?;
         let log_alpha = s.get("log_alpha", &[1])?[0];
         let n = &mut self.nets;
-        for (net, loaded) in [&mut n.policy, &mut n.q1, &mut n.q2, &mut n.v, &mut n.v_target]
-            .into_iter()
-            .zip(&nets)
+        for (net, loaded) in [
+            &mut n.policy,
+            &mut n.q1,
+            &mut n.q2,
+            &mut n.v,
+            &mut n.v_target,
+        ]
+        .into_iter()
+        .zip(&nets)
         {
             net.load_mlp(loaded);
         }

@@ -208,7 +208,11 @@ impl TchMlp {
             .iter()
             .map(|d| Layer {
                 w: upload(d.w.view(), device),
-                b: upload_flat(d.b.as_slice().expect("standard layout"), &[d.b.len() as i64], device),
+                b: upload_flat(
+                    d.b.as_slice().expect("standard layout"),
+                    &[d.b.len() as i64],
+                    device,
+                ),
             })
             .collect();
         TchMlp {
