@@ -101,3 +101,51 @@ fn pyarrow_and_duckdb_read_the_results_tree() {
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("clients ok 8 cells"));
 }
+
+/// Swept hyperparameters are hive partitions after `seed=`: pyarrow and DuckDB read them back as
+/// columns (as strings or numbers, whichever they infer; compared as numbers here).
+const SWEEP_CHECK: &str = r#"
+import sys, pyarrow.dataset as ds, duckdb
+root = sys.argv[1]
+d = ds.dataset(root, format="parquet", partitioning="hive", exclude_invalid_files=True)
+files = [f for f in d.files if f.endswith("/episodes.parquet")]
+t = ds.dataset(files, format="parquet", partitioning="hive", partition_base_dir=root).to_table()
+pairs = sorted(zip(t.column("env_coast_band").to_pylist(), t.column("sac_actor_lr").to_pylist()))
+got = sorted(set((float(a), float(b)) for a, b in pairs))
+assert got == [(0.0, 1e-05), (0.05, 1e-05)], got
+rows = duckdb.sql(f"select cast(env_coast_band as double), cast(sac_actor_lr as double), count(*) "
+                  f"from read_parquet('{root}/**/episodes.parquet', hive_partitioning = true) "
+                  "group by all order by all").fetchall()
+assert rows == [(0.0, 1e-05, 4), (0.05, 1e-05, 4)], rows
+print("sweep partitions ok")
+"#;
+
+#[test]
+fn pyarrow_and_duckdb_read_swept_keys_as_hive_partitions() {
+    if !python_has_clients() {
+        if std::env::var("CI").as_deref() == Ok("true") {
+            panic!("CI=true but python3 cannot import pyarrow and duckdb: run `pip install pyarrow duckdb`");
+        }
+        eprintln!("note: skipping the pyarrow/DuckDB sweep check (python3 lacks pyarrow or duckdb)");
+        return;
+    }
+    let dir = temp_dir("clients-sweep");
+    // A fixed policy reads the env sweep (two cells per section) but not the SAC one (its
+    // partition holds the default learning rate).
+    let sweep = "[grid.sweep]\n\"env.coast_band\" = [0.0, 0.05]\n\"sac.actor_lr\" = [1e-5, 3e-5]\n";
+    let pipeline = write_pipeline(&dir, &["up-1", "up-3"], &["flat-out"], &[1], 2, sweep);
+    let results = dir.join("r");
+    let summary = run_pipeline_ok(&pipeline, &results, &[]);
+    assert!(summary.contains("4 cells"), "{summary}");
+    let out = Command::new("python3")
+        .args(["-c", SWEEP_CHECK, results.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("sweep partitions ok"));
+}

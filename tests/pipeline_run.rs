@@ -313,3 +313,66 @@ fn an_invalid_pipeline_fails_with_its_file_and_key_and_writes_nothing() {
     );
     assert!(!results.exists());
 }
+
+#[test]
+fn a_swept_pipeline_with_its_own_shield_spec_runs_end_to_end() {
+    let dir = temp_dir("sweep");
+    // One training and one execution episode of a small SAC behind a shield whose spec drops
+    // the paper's mode-switch clauses, swept over two actor learning rates; a fixed policy
+    // alongside shows the base value in its partition.
+    let spec = "G(above_floor | stopped) & G(within_limit)";
+    let text = format!(
+        "name = \"s\"\nexperiment = \"basic\"\nline = \"{LINE}\"\n[grid]\nsections = [\"up-1\"]\n\
+         algos = [\"sac\", \"flat-out\"]\nvariants = [\"shield\"]\nseeds = [3]\n\
+         [grid.sweep]\n\"sac.actor_lr\" = [1e-4, 3e-4]\n\
+         [budget]\nepisodes = 1\nexecution_episodes = 1\n\
+         [sac]\nhidden = [16, 16]\n[training]\nbatch_size = 16\n[shield]\nspec = \"{spec}\"\n"
+    );
+    let pipeline = dir.join("s.toml");
+    std::fs::write(&pipeline, text).unwrap();
+    let results = dir.join("r");
+    let summary = run_pipeline_ok(&pipeline, &results, &[]);
+    assert!(summary.contains("3 cells (shard 0/1): 3 ran"), "{summary}");
+    let base = "experiment=basic/algo=sac/variant=shield/section=up-1/seed=3";
+    for (lr, written) in [("0.0001", "1e-4"), ("0.0003", "3e-4")] {
+        let cell = results.join(format!("{base}/sac_actor_lr={lr}"));
+        let meta = metadata(&cell.join("episodes.parquet"));
+        let config = &meta["ssa_drl.cell_config"];
+        assert!(config.contains("[hyper.sac]"), "{config}");
+        assert!(config.contains(&format!("actor_lr = {written}")), "{config}");
+        assert!(config.contains("hidden = [16, 16]"), "{config}");
+        assert!(config.contains("batch_size = 16"), "{config}");
+        assert!(config.contains(spec), "{config}");
+        let episodes: usize = read_batches(&cell.join("episodes.parquet"))
+            .iter()
+            .map(|b| b.num_rows())
+            .sum();
+        assert_eq!(episodes, 2, "one training and one execution episode");
+        // The shield judged with the pipeline's spec: no intervention cites a mode-switch clause.
+        for batch in read_batches(&cell.join("interventions.parquet")) {
+            for r in strings(batch.column_by_name("reason").unwrap()) {
+                assert!(!r.contains("traction ->"), "{r}");
+            }
+        }
+    }
+    let fixed = results.join(
+        "experiment=basic/algo=flat-out/variant=none/section=up-1/seed=3/sac_actor_lr=1e-05",
+    );
+    assert!(fixed.join("_SUCCESS").exists());
+    let meta = metadata(&fixed.join("episodes.parquet"));
+    assert!(!meta["ssa_drl.cell_config"].contains("[hyper"), "a fixed policy reads none");
+}
+
+/// A string column, plain or dictionary-encoded.
+fn strings(col: &arrow_array::ArrayRef) -> Vec<String> {
+    use arrow_array::cast::AsArray;
+    if let Some(s) = col.as_string_opt::<i32>() {
+        return s.iter().flatten().map(String::from).collect();
+    }
+    let d = col.as_any_dictionary();
+    let values = d.values().as_string::<i32>();
+    d.normalized_keys()
+        .iter()
+        .map(|&k| values.value(k).to_string())
+        .collect()
+}

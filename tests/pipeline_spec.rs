@@ -70,8 +70,8 @@ fn unknown_keys_are_rejected_by_name() {
         "unknown field",
     );
     rejects(
-        &with("seeds = [1, 2]", "seeds = [1, 2]\nsweep = 1"),
-        "sweep",
+        &with("seeds = [1, 2]", "seeds = [1, 2]\nsweeps = 1"),
+        "sweeps",
         "unknown field",
     );
     rejects(&format!("{BASE}[env]\ndx = 3.0\n"), "dx", "unknown field");
@@ -328,4 +328,239 @@ fn paper_pipeline_is_the_full_grid() {
 fn evidence_pipeline_is_valid() {
     let plan = Plan::load(Path::new("pipelines/evidence.toml")).unwrap();
     assert_eq!(plan.cells.len(), 2 * 2 * 3 * 3);
+}
+
+/// A valid pipeline with learning algorithms (shielded variants too); the hyperparameter cases
+/// below add sections to it.
+const LEARNED: &str = r#"
+name = "h"
+experiment = "basic"
+line = "lines/chengdu-line17.toml"
+[grid]
+sections = ["up-1", "down-3"]
+algos = ["sac", "ddpg", "flat-out"]
+variants = ["drl", "shield", "ssa"]
+seeds = [1]
+[budget]
+episodes = 2
+execution_episodes = 1
+"#;
+
+fn learned(extra: &str) -> String {
+    format!("{LEARNED}{extra}\n")
+}
+
+/// `LEARNED` with `lines` inserted under `[grid]` (a `[grid.sweep]` table must come after it).
+fn swept(lines: &str) -> String {
+    learned(&format!("[grid.sweep]\n{lines}"))
+}
+
+#[test]
+fn every_hyperparameter_section_rejects_bad_values_by_key() {
+    let cases = [
+        ("[sac]\nactor_lr = -1e-5", "sac.actor_lr", "positive learning rate"),
+        ("[sac]\nq_lr = 0.0", "sac.q_lr", "positive learning rate"),
+        ("[sac]\ngamma = 1.5", "sac.gamma", "[0, 1]"),
+        ("[sac]\nalpha = -0.2", "sac.alpha", "non-negative"),
+        ("[sac]\nauto_alpha = true\nalpha_lr = 0.0", "sac.alpha_lr", "positive"),
+        ("[ddpg]\nhidden = [256, 0]", "ddpg.hidden[1]", "at least 1"),
+        ("[ddpg]\ntau = 0.0", "ddpg.tau", "(0, 1]"),
+        ("[ddpg]\nnoise = \"pink\"", "ddpg.noise", "unknown value `pink`"),
+        ("[ddpg]\nou_dt = 0.0", "ddpg.ou_dt", "must be positive"),
+        ("[training]\nbatch_size = 0", "training.batch_size", "at least 1"),
+        ("[training]\nt_up = 0", "training.t_up", "at least 1"),
+        ("[training]\nwarmup_steps = -5", "training.warmup_steps", "negative"),
+        ("[training]\nreplay_capacity = -1", "training.replay_capacity", "at least 1"),
+        ("[training]\noverspeed_penalty = -10.0", "training.overspeed_penalty", "non-negative"),
+        ("[training]\nwarmup_max_share = 2.0", "training.warmup_max_share", "[0, 1]"),
+        ("[ssa]\ntree_width = 0", "ssa.tree_width", "at least 1"),
+        ("[ssa]\ntree_discount = -0.1", "ssa.tree_discount", "[0, 1]"),
+        ("[ssa]\ntree_depth = \"deep\"", "ssa.tree_depth", "next-update, fixed"),
+        ("[ssa]\ntree_depth = \"fixed\"\ntree_levels = 40", "ssa.tree_levels", "leaves per candidate"),
+        ("[ssa]\nactor_hidden = [64, -1]", "ssa.actor_hidden[1]", "at least 1"),
+        ("[ssa]\nactor_lr_factor = 0.0", "ssa.actor_lr_factor", "positive"),
+        ("[ssa]\nbest_trajectories = 0", "ssa.best_trajectories", "at least 1"),
+        ("[ssa]\nbc_batch_trajectories = 30", "ssa.bc_batch_trajectories", "1..=capacity"),
+        ("[ssa]\nepsilon_hat = 0.0", "ssa.epsilon_hat", "positive"),
+        ("[shield]\naction_levels = 1", "shield.action_levels", "at least 2"),
+        ("[shield]\nreplacement = \"nearest\"", "shield.replacement", "closest, witness"),
+    ];
+    for (extra, key, problem) in cases {
+        rejects(&learned(extra), key, problem);
+    }
+    for section in ["shield", "ddpg", "sac", "training", "ssa"] {
+        rejects(&learned(&format!("[{section}]\ncolour = 3")), "colour", "unknown field");
+    }
+}
+
+#[test]
+fn a_bad_shield_spec_is_a_validation_error_with_its_position() {
+    rejects(
+        &learned("[shield]\nspec = \"G(within_limit\""),
+        "shield.spec",
+        "column",
+    );
+    rejects(
+        &learned("[shield]\nspec = \"G(within_limit) & G(fast)\""),
+        "shield.spec",
+        "fast",
+    );
+    rejects(
+        &learned("[shield]\nspec = \"G(within_limit) & F(stopped)\""),
+        "shield.spec",
+        "safety fragment",
+    );
+    let err = parse(&learned("[shield]\nspec = \"G(within_limit) & F(stopped)\"")).unwrap_err();
+    assert!(err.contains("column 19"), "the position of F: {err}");
+}
+
+#[test]
+fn overrides_reach_only_the_cells_that_read_them() {
+    let plan = parse(&learned(
+        "[sac]\nactor_lr = 3e-5\n[shield]\nspec = \"G(within_limit) & G(above_floor | stopped)\"",
+    ))
+    .unwrap();
+    assert_eq!(plan.cells.len(), 2 * (2 * 3 + 1));
+    for cell in &plan.cells {
+        let toml = &cell.config_toml;
+        let (algo, variant) = (cell.config.algo.to_string(), cell.config.variant.as_str());
+        assert_eq!(toml.contains("[hyper.sac]"), algo == "sac", "{toml}");
+        assert_eq!(toml.contains("[hyper.ddpg]"), algo == "ddpg", "{toml}");
+        assert_eq!(toml.contains("[hyper.training]"), algo != "flat-out", "{toml}");
+        let shielded = algo != "flat-out" && variant != "drl";
+        assert_eq!(toml.contains("[hyper.shield]"), shielded, "{toml}");
+        assert_eq!(toml.contains("[hyper.ssa]"), shielded, "{toml}");
+        if algo == "sac" {
+            assert!(toml.contains("actor_lr = 3e-5"), "{toml}");
+            assert_eq!(cell.config.hyper.sac_config().policy_lr, 3e-5);
+        }
+        if shielded {
+            assert!(toml.contains("G(above_floor | stopped)"), "{toml}");
+        }
+    }
+}
+
+#[test]
+fn the_quick_pipelines_cells_only_gain_hyperparameter_sections() {
+    use ssa_drl::pipeline::hyper::CellHyper;
+    use ssa_drl::pipeline::CellConfig;
+    let plan = Plan::load(Path::new("pipelines/quick.toml")).unwrap();
+    for cell in &plan.cells {
+        let mut table: toml::Table = toml::from_str(&cell.config_toml).unwrap();
+        let hyper = table.remove("hyper");
+        assert_eq!(hyper.is_some(), cell.config.algo.learns());
+        // Without `hyper`, the TOML is what a cell without hyperparameters writes.
+        let before = CellConfig {
+            hyper: CellHyper::default(),
+            ..cell.config.clone()
+        };
+        let before: toml::Table = toml::from_str(&before.canonical_toml()).unwrap();
+        assert_eq!(table, before);
+        // And the hyperparameters are the paper's defaults.
+        let c = &cell.config.hyper;
+        assert_eq!(c.sac_config(), ssa_drl::agents::SacConfig::default());
+        assert_eq!(c.ddpg_config(), ssa_drl::agents::DdpgConfig::default());
+        assert_eq!(c.shield_config(), ssa_drl::shield::ShieldConfig::default());
+        assert!(c.partitions().is_empty());
+    }
+}
+
+#[test]
+fn sweeps_reject_unknown_keys_and_bad_values_by_key() {
+    rejects(
+        &swept("\"sac.colour\" = [1, 2]"),
+        "grid.sweep.\"sac.colour\"",
+        "unknown hyperparameter",
+    );
+    rejects(
+        &swept("\"nn.width\" = [1, 2]"),
+        "grid.sweep.\"nn.width\"",
+        "unknown section `nn`",
+    );
+    rejects(
+        &swept("\"sac\" = [1, 2]"),
+        "grid.sweep.\"sac\"",
+        "dotted key",
+    );
+    rejects(
+        &swept("\"sac.actor_lr\" = [1e-5, -1.0]"),
+        "grid.sweep.\"sac.actor_lr\"[1]",
+        "sac.actor_lr: -1 must be a positive learning rate",
+    );
+    rejects(
+        &swept("\"ssa.tree_width\" = [2, \"wide\"]"),
+        "grid.sweep.\"ssa.tree_width\"[1]",
+        "invalid type",
+    );
+    rejects(
+        &swept("\"shield.spec\" = [\"G(within_limit)\", \"G(within_limit\"]"),
+        "grid.sweep.\"shield.spec\"[1]",
+        "shield.spec: safety spec, column",
+    );
+    rejects(
+        &swept("\"env.dx_m\" = [10.0, -1.0]"),
+        "grid.sweep.\"env.dx_m\"[1]",
+        "env.dx_m",
+    );
+    rejects(&swept("\"sac.tau\" = []"), "grid.sweep.\"sac.tau\"", "empty");
+    rejects(
+        &swept("\"sac.tau\" = 0.5"),
+        "grid.sweep.\"sac.tau\"",
+        "a sweep lists its values",
+    );
+    rejects(
+        &swept("\"sac.gamma\" = [0.9, 0.90]"),
+        "grid.sweep.\"sac.gamma\"[1]",
+        "listed twice",
+    );
+    // Each value alone is fine; one combination is not (|B-hat| > N-hat).
+    rejects(
+        &swept("\"ssa.best_trajectories\" = [5, 20]\n\"ssa.bc_batch_trajectories\" = [5, 10]"),
+        "grid.sweep",
+        "the combination ssa.bc_batch_trajectories = 10, ssa.best_trajectories = 5",
+    );
+}
+
+#[test]
+fn sweeps_are_the_cartesian_product_with_the_grid() {
+    let plan = parse(&swept("\"sac.actor_lr\" = [1e-5, 3e-5]\n\"ssa.tree_width\" = [2, 3]")).unwrap();
+    // Per section: sac drl 2 (actor_lr), sac shield 2, sac ssa 2 x 2, ddpg drl 1, ddpg shield 1,
+    // ddpg ssa 2 (tree_width), flat-out 1.
+    assert_eq!(plan.cells.len(), 2 * (2 + 2 + 4 + 1 + 1 + 2 + 1));
+    let dirs: Vec<String> = plan
+        .cells
+        .iter()
+        .map(|c| c.config.partition_dir().display().to_string())
+        .collect();
+    let has = |d: &str| dirs.iter().any(|x| x == d);
+    assert!(has("experiment=basic/algo=sac/variant=ssa/section=up-1/seed=1/sac_actor_lr=3e-05/ssa_tree_width=2"), "{dirs:#?}");
+    // A cell that does not read a key shows its base value (here: the defaults).
+    assert!(has("experiment=basic/algo=ddpg/variant=drl/section=up-1/seed=1/sac_actor_lr=1e-05/ssa_tree_width=3"), "{dirs:#?}");
+    assert!(has("experiment=basic/algo=flat-out/variant=none/section=down-3/seed=1/sac_actor_lr=1e-05/ssa_tree_width=3"), "{dirs:#?}");
+    let unique: std::collections::BTreeSet<_> = dirs.iter().collect();
+    assert_eq!(unique.len(), dirs.len(), "folders are unique");
+    let keys: std::collections::BTreeSet<_> = plan.cells.iter().map(|c| &c.key).collect();
+    assert_eq!(keys.len(), plan.cells.len(), "keys are unique");
+    let sac_ssa: Vec<_> = plan
+        .cells
+        .iter()
+        .filter(|c| c.config.algo.to_string() == "sac" && c.config.variant.as_str() == "ssa")
+        .collect();
+    assert_eq!(sac_ssa.len(), 2 * 2 * 2);
+    assert!(sac_ssa
+        .iter()
+        .any(|c| c.config_toml.contains("actor_lr = 3e-5") && c.config_toml.contains("tree_width = 2")));
+
+    // A dotted key written bare (a nested table) names the same hyperparameter.
+    let bare = parse(&swept("sac.actor_lr = [1e-5, 3e-5]\nssa.tree_width = [2, 3]")).unwrap();
+    assert_eq!(bare.cells.len(), plan.cells.len());
+
+    // An env sweep multiplies every cell, fixed policies too.
+    let plan = parse(&format!("{BASE}[grid.sweep]\n\"env.coast_band\" = [0.0, 0.05]\n")).unwrap();
+    assert_eq!(plan.cells.len(), 2 * 2 * 2 * 2);
+    assert!(plan.cells[1]
+        .config
+        .partition_dir()
+        .ends_with("seed=1/env_coast_band=0.05"));
+    assert_eq!(plan.cells[1].config.env.coast_band, 0.05);
 }

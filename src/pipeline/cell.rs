@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use super::hyper::CellHyper;
 use super::spec::{hex, Algo, Experiment, Variant};
 use super::PipelineError;
 use crate::env::EnvConfig;
@@ -39,6 +40,9 @@ pub struct CellConfig {
     pub line_file: String,
     pub line_sha256: String,
     pub env: EnvConfig,
+    /// The hyperparameter sections the cell reads (`[hyper.sac]`, ...; none for fixed policies).
+    #[serde(skip_serializing_if = "CellHyper::is_empty")]
+    pub hyper: CellHyper,
 }
 
 impl CellConfig {
@@ -49,14 +53,19 @@ impl CellConfig {
 
     /// The cell's folder relative to the pipeline's results folder (hive partitions).
     pub fn partition_dir(&self) -> PathBuf {
-        PathBuf::from(format!(
+        let mut dir = PathBuf::from(format!(
             "experiment={}/algo={}/variant={}/section={}/seed={}",
             self.experiment.as_str(),
             self.algo,
             self.variant.as_str(),
             self.section,
             self.seed
-        ))
+        ));
+        // Swept hyperparameters follow the seed (`.../seed=1/sac_actor_lr=3e-05`).
+        for (key, value) in self.hyper.partitions() {
+            dir.push(format!("{key}={value}"));
+        }
+        dir
     }
 }
 
@@ -237,6 +246,7 @@ mod tests {
             line_file: "lines/x.toml".into(),
             line_sha256: "ab".into(),
             env: EnvConfig::default(),
+            hyper: CellHyper::default(),
         }
     }
 

@@ -13,15 +13,15 @@ use rand_chacha::ChaCha8Rng;
 
 use super::cell::CellConfig;
 use super::spec::{Algo, Variant};
-use crate::agents::{Agent, Ddpg, DdpgConfig, Sac, SacConfig};
+use super::hyper::CellHyper;
+use crate::agents::{Agent, Ddpg, Sac};
 use crate::env::{EnvError, TrainEnv};
 use crate::episode::{run_episode, EpisodeSummary, Transition};
 use crate::line::Section;
 use crate::optimal::{solve, OptimalConfig};
 use crate::policy::{FixedController, FixedPolicy};
-use crate::shield::{Shield, ShieldConfig};
-use crate::ssa::{EpisodeResult, SsaConfig, SsaError};
-use crate::training::TrainingConfig;
+use crate::shield::Shield;
+use crate::ssa::{EpisodeResult, SsaError};
 use crate::vehicle::Vehicle;
 
 /// Training or execution (the paper trains, then executes the trained policy).
@@ -256,20 +256,22 @@ impl CellRunner for OptimalRunner {
     }
 }
 
-/// SAC or DDPG in the cell's variant: Algorithm 2 ([`crate::ssa::run`]) with the paper's
-/// defaults. The warm-up is the paper's 1000 steps, capped at a tenth of the cell's expected
-/// training steps (`episodes x section steps / 10`) so short budgets still learn.
+/// SAC or DDPG in the cell's variant: Algorithm 2 ([`crate::ssa::run`]) with the cell's
+/// hyperparameters ([`super::hyper::CellHyper`]; the paper's defaults unless the pipeline
+/// overrides them). The warm-up is `training.warmup_steps` (the paper's 1000), capped at
+/// `training.warmup_max_share` (a tenth) of the cell's expected training steps
+/// (`episodes x section steps`) so short budgets still learn.
 struct LearnedRunner {
     algo: Algo,
 }
 
 impl LearnedRunner {
-    fn agent(&self, seed: u64) -> Result<Box<dyn Agent>, RunnerError> {
+    fn agent(&self, hyper: &CellHyper, seed: u64) -> Result<Box<dyn Agent>, RunnerError> {
         let agent: Box<dyn Agent> = match self.algo {
             Algo::Ddpg => {
-                Box::new(Ddpg::new(DdpgConfig::default(), 3, seed).map_err(RunnerError::Failed)?)
+                Box::new(Ddpg::new(hyper.ddpg_config(), 3, seed).map_err(RunnerError::Failed)?)
             }
-            _ => Box::new(Sac::new(SacConfig::default(), 3, seed).map_err(RunnerError::Failed)?),
+            _ => Box::new(Sac::new(hyper.sac_config(), 3, seed).map_err(RunnerError::Failed)?),
         };
         Ok(agent)
     }
@@ -289,22 +291,18 @@ impl CellRunner for LearnedRunner {
                 )))
             }
         };
-        let mut agent = self.agent(rng.next_u64())?;
-        let shield = Shield::new(ctx.env, &ShieldConfig::default())
+        let hyper = &ctx.config.hyper;
+        let mut agent = self.agent(hyper, rng.next_u64())?;
+        // A `drl` cell carries no `[shield]`: it steps through the default shield, whose
+        // verdicts it ignores.
+        let shield = Shield::new(ctx.env, &hyper.shield_config())
             .map_err(|e| RunnerError::Failed(e.to_string()))?;
         let episodes = ctx.config.training_episodes.max(1);
-        let expected_steps = u64::from(episodes) * u64::from(ctx.env.n_steps());
-        let config = SsaConfig {
-            training: TrainingConfig {
-                episodes,
-                warmup_steps: TrainingConfig::default()
-                    .warmup_steps
-                    .min(expected_steps / 10),
-                ..TrainingConfig::default()
-            },
-            execution_episodes: ctx.config.execution_episodes,
-            ..SsaConfig::default()
-        };
+        let config = hyper.ssa_config(
+            episodes,
+            ctx.config.execution_episodes,
+            ctx.env.n_steps(),
+        );
         let stop = || ctx.stop.load(Ordering::Relaxed);
         let mut progress = |n| ctx.episodes_done(n);
         let run = crate::ssa::run(

@@ -17,7 +17,17 @@
 //! [budget.per_algo.ddpg]
 //! episodes = 400
 //! [env]                                  # any env::EnvConfig setting, e.g. dx_m, reward.*
+//! [shield]                               # hyperparameter overrides (all optional; super::hyper)
+//! spec = "G(above_floor | stopped) & G(within_limit)"   # LTL, safety fragment
+//! [sac]
+//! actor_lr = 3e-5                        # also [ddpg], [training], [ssa]
+//! [grid.sweep]                           # dotted key -> values; cartesian product with the grid
+//! "ssa.tree_width" = [2, 3]              # -> .../seed=1/ssa_tree_width=2/
 //! ```
+//!
+//! The hyperparameter sections and sweeps are validated by [`super::hyper`] (a bad LTL spec is an
+//! error at `shield.spec` with its column; an unknown swept key one at `grid.sweep."<key>"`), and
+//! each cell carries the sections its algorithm and variant read.
 //!
 //! Validation checks everything it can before it checks availability, so a pipeline whose only
 //! problem is an algorithm or experiment kind this build lacks says exactly that.
@@ -31,6 +41,10 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::cell::{Cell, CellConfig};
+use super::hyper::{
+    DdpgSettings, HyperPlan, HyperSettings, SacSettings, ShieldSettings, SsaSettings,
+    TrainingSettings,
+};
 use super::runner::runner_for;
 use super::PipelineError;
 use crate::env::{EnvConfig, TrainEnv};
@@ -49,6 +63,16 @@ struct RawPipeline {
     budget: RawBudget,
     #[serde(default)]
     env: EnvConfig,
+    #[serde(default)]
+    shield: ShieldSettings,
+    #[serde(default)]
+    ddpg: DdpgSettings,
+    #[serde(default)]
+    sac: SacSettings,
+    #[serde(default)]
+    training: TrainingSettings,
+    #[serde(default)]
+    ssa: SsaSettings,
 }
 
 #[derive(Debug, Deserialize)]
@@ -58,6 +82,9 @@ struct RawGrid {
     algos: Vec<String>,
     variants: Option<Vec<String>>,
     seeds: Vec<i64>,
+    /// Dotted hyperparameter key -> the values to sweep ([`super::hyper`]).
+    #[serde(default)]
+    sweep: toml::Table,
 }
 
 #[derive(Debug, Deserialize)]
@@ -278,6 +305,7 @@ impl Validator<'_> {
                 other => self.err("env", other.to_string()),
             })?;
         }
+        let hyper = self.hyper(&raw, &line, &sections, &algos, &variants)?;
         // Availability last: a pipeline written for agents that have not landed fails only here.
         if !experiment.available() {
             return Err(self.err(
@@ -304,18 +332,22 @@ impl Validator<'_> {
             for &variant in algo_variants {
                 for section in &sections {
                     for &seed in &seeds {
-                        cells.push(Cell::new(CellConfig {
-                            experiment,
-                            algo: *algo,
-                            variant,
-                            section: section.clone(),
-                            seed,
-                            training_episodes: budget.training,
-                            execution_episodes: budget.execution,
-                            line_file: raw.line.clone(),
-                            line_sha256: line_sha256.clone(),
-                            env: raw.env.clone(),
-                        }));
+                        // One cell per combination of the swept values this cell reads.
+                        for swept in hyper.cells_for(*algo, variant) {
+                            cells.push(Cell::new(CellConfig {
+                                experiment,
+                                algo: *algo,
+                                variant,
+                                section: section.clone(),
+                                seed,
+                                training_episodes: budget.training,
+                                execution_episodes: budget.execution,
+                                line_file: raw.line.clone(),
+                                line_sha256: line_sha256.clone(),
+                                env: swept.env,
+                                hyper: swept.hyper,
+                            }));
+                        }
                     }
                 }
             }
@@ -326,6 +358,37 @@ impl Validator<'_> {
             line: Arc::new(line),
             cells,
         })
+    }
+
+    /// The hyperparameter overrides and sweeps ([`HyperPlan`]).
+    fn hyper(
+        &self,
+        raw: &RawPipeline,
+        line: &Line,
+        sections: &[String],
+        algos: &[Algo],
+        variants: &[Variant],
+    ) -> Result<HyperPlan, PipelineError> {
+        let settings = HyperSettings {
+            shield: raw.shield.clone(),
+            ddpg: raw.ddpg.clone(),
+            sac: raw.sac.clone(),
+            training: raw.training.clone(),
+            ssa: raw.ssa.clone(),
+        };
+        let protects = algos.iter().any(|a| a.learns())
+            && variants
+                .iter()
+                .any(|v| matches!(v, Variant::Shield | Variant::Ssa));
+        HyperPlan::new(
+            self.file,
+            &raw.env,
+            &settings,
+            &raw.grid.sweep,
+            line,
+            sections,
+            protects,
+        )
     }
 
     fn name(&self, name: Option<&str>) -> Result<String, PipelineError> {
