@@ -126,7 +126,9 @@ fn pyarrow_and_duckdb_read_swept_keys_as_hive_partitions() {
         if std::env::var("CI").as_deref() == Ok("true") {
             panic!("CI=true but python3 cannot import pyarrow and duckdb: run `pip install pyarrow duckdb`");
         }
-        eprintln!("note: skipping the pyarrow/DuckDB sweep check (python3 lacks pyarrow or duckdb)");
+        eprintln!(
+            "note: skipping the pyarrow/DuckDB sweep check (python3 lacks pyarrow or duckdb)"
+        );
         return;
     }
     let dir = temp_dir("clients-sweep");

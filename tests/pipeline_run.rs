@@ -334,12 +334,15 @@ fn a_swept_pipeline_with_its_own_shield_spec_runs_end_to_end() {
     let summary = run_pipeline_ok(&pipeline, &results, &[]);
     assert!(summary.contains("3 cells (shard 0/1): 3 ran"), "{summary}");
     let base = "experiment=basic/algo=sac/variant=shield/section=up-1/seed=3";
-    for (lr, written) in [("0.0001", "1e-4"), ("0.0003", "3e-4")] {
+    for (lr, written) in [("0.0001", "0.0001"), ("0.0003", "0.0003")] {
         let cell = results.join(format!("{base}/sac_actor_lr={lr}"));
         let meta = metadata(&cell.join("episodes.parquet"));
         let config = &meta["ssa_drl.cell_config"];
         assert!(config.contains("[hyper.sac]"), "{config}");
-        assert!(config.contains(&format!("actor_lr = {written}")), "{config}");
+        assert!(
+            config.contains(&format!("actor_lr = {written}")),
+            "{config}"
+        );
         assert!(config.contains("hidden = [16, 16]"), "{config}");
         assert!(config.contains("batch_size = 16"), "{config}");
         assert!(config.contains(spec), "{config}");
@@ -355,12 +358,14 @@ fn a_swept_pipeline_with_its_own_shield_spec_runs_end_to_end() {
             }
         }
     }
-    let fixed = results.join(
-        "experiment=basic/algo=flat-out/variant=none/section=up-1/seed=3/sac_actor_lr=1e-05",
-    );
+    let fixed = results
+        .join("experiment=basic/algo=flat-out/variant=none/section=up-1/seed=3/sac_actor_lr=1e-05");
     assert!(fixed.join("_SUCCESS").exists());
     let meta = metadata(&fixed.join("episodes.parquet"));
-    assert!(!meta["ssa_drl.cell_config"].contains("[hyper"), "a fixed policy reads none");
+    assert!(
+        !meta["ssa_drl.cell_config"].contains("[hyper"),
+        "a fixed policy reads none"
+    );
 }
 
 /// A string column, plain or dictionary-encoded.

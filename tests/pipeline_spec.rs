@@ -358,38 +358,106 @@ fn swept(lines: &str) -> String {
 #[test]
 fn every_hyperparameter_section_rejects_bad_values_by_key() {
     let cases = [
-        ("[sac]\nactor_lr = -1e-5", "sac.actor_lr", "positive learning rate"),
+        (
+            "[sac]\nactor_lr = -1e-5",
+            "sac.actor_lr",
+            "positive learning rate",
+        ),
         ("[sac]\nq_lr = 0.0", "sac.q_lr", "positive learning rate"),
         ("[sac]\ngamma = 1.5", "sac.gamma", "[0, 1]"),
         ("[sac]\nalpha = -0.2", "sac.alpha", "non-negative"),
-        ("[sac]\nauto_alpha = true\nalpha_lr = 0.0", "sac.alpha_lr", "positive"),
+        (
+            "[sac]\nauto_alpha = true\nalpha_lr = 0.0",
+            "sac.alpha_lr",
+            "positive",
+        ),
         ("[ddpg]\nhidden = [256, 0]", "ddpg.hidden[1]", "at least 1"),
         ("[ddpg]\ntau = 0.0", "ddpg.tau", "(0, 1]"),
-        ("[ddpg]\nnoise = \"pink\"", "ddpg.noise", "unknown value `pink`"),
+        (
+            "[ddpg]\nnoise = \"pink\"",
+            "ddpg.noise",
+            "unknown value `pink`",
+        ),
         ("[ddpg]\nou_dt = 0.0", "ddpg.ou_dt", "must be positive"),
-        ("[training]\nbatch_size = 0", "training.batch_size", "at least 1"),
+        (
+            "[training]\nbatch_size = 0",
+            "training.batch_size",
+            "at least 1",
+        ),
         ("[training]\nt_up = 0", "training.t_up", "at least 1"),
-        ("[training]\nwarmup_steps = -5", "training.warmup_steps", "negative"),
-        ("[training]\nreplay_capacity = -1", "training.replay_capacity", "at least 1"),
-        ("[training]\noverspeed_penalty = -10.0", "training.overspeed_penalty", "non-negative"),
-        ("[training]\nwarmup_max_share = 2.0", "training.warmup_max_share", "[0, 1]"),
+        (
+            "[training]\nwarmup_steps = -5",
+            "training.warmup_steps",
+            "negative",
+        ),
+        (
+            "[training]\nreplay_capacity = -1",
+            "training.replay_capacity",
+            "at least 1",
+        ),
+        (
+            "[training]\noverspeed_penalty = -10.0",
+            "training.overspeed_penalty",
+            "non-negative",
+        ),
+        (
+            "[training]\nwarmup_max_share = 2.0",
+            "training.warmup_max_share",
+            "[0, 1]",
+        ),
         ("[ssa]\ntree_width = 0", "ssa.tree_width", "at least 1"),
         ("[ssa]\ntree_discount = -0.1", "ssa.tree_discount", "[0, 1]"),
-        ("[ssa]\ntree_depth = \"deep\"", "ssa.tree_depth", "next-update, fixed"),
-        ("[ssa]\ntree_depth = \"fixed\"\ntree_levels = 40", "ssa.tree_levels", "leaves per candidate"),
-        ("[ssa]\nactor_hidden = [64, -1]", "ssa.actor_hidden[1]", "at least 1"),
-        ("[ssa]\nactor_lr_factor = 0.0", "ssa.actor_lr_factor", "positive"),
-        ("[ssa]\nbest_trajectories = 0", "ssa.best_trajectories", "at least 1"),
-        ("[ssa]\nbc_batch_trajectories = 30", "ssa.bc_batch_trajectories", "1..=capacity"),
+        (
+            "[ssa]\ntree_depth = \"deep\"",
+            "ssa.tree_depth",
+            "next-update, fixed",
+        ),
+        (
+            "[ssa]\ntree_depth = \"fixed\"\ntree_levels = 40",
+            "ssa.tree_levels",
+            "leaves per candidate",
+        ),
+        (
+            "[ssa]\nactor_hidden = [64, -1]",
+            "ssa.actor_hidden[1]",
+            "at least 1",
+        ),
+        (
+            "[ssa]\nactor_lr_factor = 0.0",
+            "ssa.actor_lr_factor",
+            "positive",
+        ),
+        (
+            "[ssa]\nbest_trajectories = 0",
+            "ssa.best_trajectories",
+            "at least 1",
+        ),
+        (
+            "[ssa]\nbc_batch_trajectories = 30",
+            "ssa.bc_batch_trajectories",
+            "1..=capacity",
+        ),
         ("[ssa]\nepsilon_hat = 0.0", "ssa.epsilon_hat", "positive"),
-        ("[shield]\naction_levels = 1", "shield.action_levels", "at least 2"),
-        ("[shield]\nreplacement = \"nearest\"", "shield.replacement", "closest, witness"),
+        (
+            "[shield]\naction_levels = 1",
+            "shield.action_levels",
+            "at least 2",
+        ),
+        (
+            "[shield]\nreplacement = \"nearest\"",
+            "shield.replacement",
+            "closest, witness",
+        ),
     ];
     for (extra, key, problem) in cases {
         rejects(&learned(extra), key, problem);
     }
     for section in ["shield", "ddpg", "sac", "training", "ssa"] {
-        rejects(&learned(&format!("[{section}]\ncolour = 3")), "colour", "unknown field");
+        rejects(
+            &learned(&format!("[{section}]\ncolour = 3")),
+            "colour",
+            "unknown field",
+        );
     }
 }
 
@@ -410,7 +478,10 @@ fn a_bad_shield_spec_is_a_validation_error_with_its_position() {
         "shield.spec",
         "safety fragment",
     );
-    let err = parse(&learned("[shield]\nspec = \"G(within_limit) & F(stopped)\"")).unwrap_err();
+    let err = parse(&learned(
+        "[shield]\nspec = \"G(within_limit) & F(stopped)\"",
+    ))
+    .unwrap_err();
     assert!(err.contains("column 19"), "the position of F: {err}");
 }
 
@@ -426,12 +497,16 @@ fn overrides_reach_only_the_cells_that_read_them() {
         let (algo, variant) = (cell.config.algo.to_string(), cell.config.variant.as_str());
         assert_eq!(toml.contains("[hyper.sac]"), algo == "sac", "{toml}");
         assert_eq!(toml.contains("[hyper.ddpg]"), algo == "ddpg", "{toml}");
-        assert_eq!(toml.contains("[hyper.training]"), algo != "flat-out", "{toml}");
+        assert_eq!(
+            toml.contains("[hyper.training]"),
+            algo != "flat-out",
+            "{toml}"
+        );
         let shielded = algo != "flat-out" && variant != "drl";
         assert_eq!(toml.contains("[hyper.shield]"), shielded, "{toml}");
         assert_eq!(toml.contains("[hyper.ssa]"), shielded, "{toml}");
         if algo == "sac" {
-            assert!(toml.contains("actor_lr = 3e-5"), "{toml}");
+            assert!(toml.contains("actor_lr = 0.00003"), "{toml}");
             assert_eq!(cell.config.hyper.sac_config().policy_lr, 3e-5);
         }
         if shielded {
@@ -502,7 +577,11 @@ fn sweeps_reject_unknown_keys_and_bad_values_by_key() {
         "grid.sweep.\"env.dx_m\"[1]",
         "env.dx_m",
     );
-    rejects(&swept("\"sac.tau\" = []"), "grid.sweep.\"sac.tau\"", "empty");
+    rejects(
+        &swept("\"sac.tau\" = []"),
+        "grid.sweep.\"sac.tau\"",
+        "empty",
+    );
     rejects(
         &swept("\"sac.tau\" = 0.5"),
         "grid.sweep.\"sac.tau\"",
@@ -515,7 +594,10 @@ fn sweeps_reject_unknown_keys_and_bad_values_by_key() {
     );
     // Each value alone is fine; one combination is not (|B-hat| > N-hat).
     rejects(
-        &swept("\"ssa.best_trajectories\" = [5, 20]\n\"ssa.bc_batch_trajectories\" = [5, 10]"),
+        &swept(
+            "\"ssa.best_trajectories\" = [5, 20]\n\"ssa.bc_batch_trajectories\" = [5, 10]\n\
+             [ssa]\ndeploy_min_trajectories = 5",
+        ),
         "grid.sweep",
         "the combination ssa.bc_batch_trajectories = 10, ssa.best_trajectories = 5",
     );
@@ -523,7 +605,10 @@ fn sweeps_reject_unknown_keys_and_bad_values_by_key() {
 
 #[test]
 fn sweeps_are_the_cartesian_product_with_the_grid() {
-    let plan = parse(&swept("\"sac.actor_lr\" = [1e-5, 3e-5]\n\"ssa.tree_width\" = [2, 3]")).unwrap();
+    let plan = parse(&swept(
+        "\"sac.actor_lr\" = [1e-5, 3e-5]\n\"ssa.tree_width\" = [2, 3]",
+    ))
+    .unwrap();
     // Per section: sac drl 2 (actor_lr), sac shield 2, sac ssa 2 x 2, ddpg drl 1, ddpg shield 1,
     // ddpg ssa 2 (tree_width), flat-out 1.
     assert_eq!(plan.cells.len(), 2 * (2 + 2 + 4 + 1 + 1 + 2 + 1));
@@ -549,14 +634,21 @@ fn sweeps_are_the_cartesian_product_with_the_grid() {
     assert_eq!(sac_ssa.len(), 2 * 2 * 2);
     assert!(sac_ssa
         .iter()
-        .any(|c| c.config_toml.contains("actor_lr = 3e-5") && c.config_toml.contains("tree_width = 2")));
+        .any(|c| c.config_toml.contains("actor_lr = 0.00003")
+            && c.config_toml.contains("tree_width = 2")));
 
     // A dotted key written bare (a nested table) names the same hyperparameter.
-    let bare = parse(&swept("sac.actor_lr = [1e-5, 3e-5]\nssa.tree_width = [2, 3]")).unwrap();
+    let bare = parse(&swept(
+        "sac.actor_lr = [1e-5, 3e-5]\nssa.tree_width = [2, 3]",
+    ))
+    .unwrap();
     assert_eq!(bare.cells.len(), plan.cells.len());
 
     // An env sweep multiplies every cell, fixed policies too.
-    let plan = parse(&format!("{BASE}[grid.sweep]\n\"env.coast_band\" = [0.0, 0.05]\n")).unwrap();
+    let plan = parse(&format!(
+        "{BASE}[grid.sweep]\n\"env.coast_band\" = [0.0, 0.05]\n"
+    ))
+    .unwrap();
     assert_eq!(plan.cells.len(), 2 * 2 * 2 * 2);
     assert!(plan.cells[1]
         .config

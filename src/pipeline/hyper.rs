@@ -514,7 +514,9 @@ impl SsaSettings {
     fn resolve(&self, training: &TrainingParams) -> Checked<SsaParams> {
         let next_update = one_of("ssa.tree_depth", &self.tree_depth, &DEPTHS)?;
         let depth = if next_update {
-            DepthRule::NextUpdate { t_up: training.t_up }
+            DepthRule::NextUpdate {
+                t_up: training.t_up,
+            }
         } else {
             DepthRule::Fixed {
                 levels: count("ssa.tree_levels", self.tree_levels, 0)?,
@@ -528,7 +530,9 @@ impl SsaSettings {
         let search = SearchConfig::new(&search).map_err(|e| {
             let key = match e {
                 crate::search::SearchError::Config { key: "width", .. } => "ssa.tree_width",
-                crate::search::SearchError::Config { key: "discount", .. } => "ssa.tree_discount",
+                crate::search::SearchError::Config {
+                    key: "discount", ..
+                } => "ssa.tree_discount",
                 _ if next_update => "ssa.tree_width",
                 _ => "ssa.tree_levels",
             };
@@ -662,7 +666,12 @@ impl CellHyper {
 
     /// Algorithm 2's settings for `episodes` training episodes of `section_steps` steps each:
     /// the warm-up is capped at `warmup_max_share` of the expected training steps.
-    pub fn ssa_config(&self, episodes: u32, execution_episodes: u32, section_steps: u32) -> SsaConfig {
+    pub fn ssa_config(
+        &self,
+        episodes: u32,
+        execution_episodes: u32,
+        section_steps: u32,
+    ) -> SsaConfig {
         let t = self.training_params();
         let s = self
             .ssa
@@ -770,7 +779,12 @@ impl Settings {
     }
 
     /// The sections `algo` in `variant` reads, with the cell's swept partitions.
-    fn for_cell(&self, algo: Algo, variant: Variant, partitions: Vec<(String, String)>) -> CellHyper {
+    fn for_cell(
+        &self,
+        algo: Algo,
+        variant: Variant,
+        partitions: Vec<(String, String)>,
+    ) -> CellHyper {
         let take = |s: &str| reads_section(s, algo, variant);
         CellHyper {
             shield: take("shield").then(|| self.hyper.shield.clone()),
@@ -878,10 +892,16 @@ impl HyperPlan {
             let entry = format!("grid.sweep.\"{key}\"");
             let partition = key.replace('.', "_");
             if values.is_empty() {
-                return Err(err(entry, "the sweep is empty: list at least one value".into()));
+                return Err(err(
+                    entry,
+                    "the sweep is empty: list at least one value".into(),
+                ));
             }
             if !hive_keys.insert(partition.clone()) {
-                return Err(err(entry, format!("two swept keys share the partition `{partition}`")));
+                return Err(err(
+                    entry,
+                    format!("two swept keys share the partition `{partition}`"),
+                ));
             }
             let mut labels = Vec::new();
             for (i, value) in values.iter().enumerate() {
@@ -938,7 +958,12 @@ impl HyperPlan {
                         .collect();
                     (
                         "grid.sweep".to_string(),
-                        format!("the combination {}: {}: {}", combo.join(", "), p.key, p.problem),
+                        format!(
+                            "the combination {}: {}: {}",
+                            combo.join(", "),
+                            p.key,
+                            p.problem
+                        ),
                     )
                 }
             };
@@ -977,7 +1002,7 @@ impl HyperPlan {
     fn settings(&self, choice: &[Option<usize>]) -> Settings {
         let mut s = self.base.clone();
         for (sweep, c) in self.sweeps.iter().zip(choice) {
-            if let Some(i) = c {
+            if let Some(i) = *c {
                 if s.set(&sweep.key, &sweep.values[i]).is_err() {
                     unreachable!("{VALIDATED}");
                 }
@@ -1054,14 +1079,15 @@ impl SectionChecker<'_> {
     fn check(&self, env: &EnvConfig, shield: &ShieldConfig) -> Checked<()> {
         for id in self.sections {
             let section = self.line.section(id).expect("sections are checked first");
-            let train_env = TrainEnv::new(section, self.line.vehicle(), env).map_err(|e| match e {
-                EnvError::Config {
-                    section,
-                    key,
-                    problem: p,
-                } => problem(&format!("env.{key}"), format!("section {section}: {p}")),
-                other => problem("env", other.to_string()),
-            })?;
+            let train_env =
+                TrainEnv::new(section, self.line.vehicle(), env).map_err(|e| match e {
+                    EnvError::Config {
+                        section,
+                        key,
+                        problem: p,
+                    } => problem(&format!("env.{key}"), format!("section {section}: {p}")),
+                    other => problem("env", other.to_string()),
+                })?;
             if self.protects {
                 Shield::new(&train_env, shield)
                     .map_err(|e| problem("shield.spec", format!("section {id}: {e}")))?;
@@ -1133,7 +1159,10 @@ mod tests {
 
     #[test]
     fn defaults_resolve_to_the_real_defaults() {
-        assert_eq!(HyperSettings::default().check(), Ok(ShieldConfig::default()));
+        assert_eq!(
+            HyperSettings::default().check(),
+            Ok(ShieldConfig::default())
+        );
         let cell = CellHyper::default();
         assert_eq!(cell.shield_config(), ShieldConfig::default());
         assert_eq!(cell.ddpg_config(), DdpgConfig::default());
@@ -1156,8 +1185,8 @@ mod tests {
     #[test]
     fn defaults_read_as_the_paper_writes_them() {
         let text = toml::to_string(&HyperSettings::default()).unwrap();
-        assert!(text.contains("actor_lr = 1e-5"), "{text}");
-        assert!(text.contains("q_lr = 3e-5"), "{text}");
+        assert!(text.contains("actor_lr = 0.00001"), "{text}");
+        assert!(text.contains("q_lr = 0.00003"), "{text}");
         assert!(text.contains("gamma = 0.99"), "{text}");
     }
 

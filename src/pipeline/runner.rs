@@ -12,8 +12,8 @@ use std::time::Instant;
 use rand_chacha::ChaCha8Rng;
 
 use super::cell::CellConfig;
-use super::spec::{Algo, Variant};
 use super::hyper::CellHyper;
+use super::spec::{Algo, Variant};
 use crate::agents::{Agent, Ddpg, Sac};
 use crate::env::{EnvError, TrainEnv};
 use crate::episode::{run_episode, EpisodeSummary, Transition};
@@ -298,11 +298,7 @@ impl CellRunner for LearnedRunner {
         let shield = Shield::new(ctx.env, &hyper.shield_config())
             .map_err(|e| RunnerError::Failed(e.to_string()))?;
         let episodes = ctx.config.training_episodes.max(1);
-        let config = hyper.ssa_config(
-            episodes,
-            ctx.config.execution_episodes,
-            ctx.env.n_steps(),
-        );
+        let config = hyper.ssa_config(episodes, ctx.config.execution_episodes, ctx.env.n_steps());
         let stop = || ctx.stop.load(Ordering::Relaxed);
         let mut progress = |n| ctx.episodes_done(n);
         let run = crate::ssa::run(
