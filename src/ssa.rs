@@ -40,6 +40,8 @@ use crate::search::{search, Proposer, SafetyOracle, SearchConfig, SearchError, S
 use crate::shield::{Intervention, MonitorState, Shield, ShieldError, ShieldState, Verdict};
 use crate::training::{ObsNormalizer, TrainingConfig, TrainingError};
 
+pub mod deployed;
+
 impl SafetyOracle for Shield {
     type Monitor = MonitorState;
 
@@ -260,6 +262,9 @@ pub struct SsaRun {
     pub execution: Vec<EpisodeResult>,
     /// `ssa`: mu-hat was the deployed policy in the execution episodes.
     pub imitation_deployed: bool,
+    /// mu-hat's network at the end of training (deployed where `imitation_deployed`), so the
+    /// trained policy can be executed elsewhere ([`deployed`]).
+    pub mu_hat: Mlp,
     pub training_wall_s: f64,
     pub execution_wall_s: f64,
 }
@@ -492,6 +497,7 @@ pub fn run(
         training,
         execution,
         imitation_deployed,
+        mu_hat: mu_hat.net,
         training_wall_s,
         execution_wall_s: start.elapsed().as_secs_f64(),
     })

@@ -114,13 +114,122 @@ fn bad_names_and_experiment_kinds() {
         "experiment",
         "unknown experiment kind `survey`",
     );
+    // The other kinds execute trained actors: fixed policies are rejected by name.
     for kind in ["transfer", "robustness", "ablation"] {
         rejects(
             &with("\"basic\"", &format!("\"{kind}\"")),
-            "experiment",
-            "not available in this build",
+            "grid.algos[0]",
+            "`flat-out` does not learn",
         );
     }
+}
+
+/// A learning pipeline of `kind` with `extra` appended (sections up-1, down-3).
+fn learned(kind: &str, variants: &str, extra: &str) -> String {
+    format!(
+        "experiment = \"{kind}\"\nline = \"lines/chengdu-line17.toml\"\n{extra}\n[grid]\n\
+         sections = [\"up-1\", \"down-3\"]\nalgos = [\"ddpg\"]\nvariants = {variants}\n\
+         seeds = [1]\n[budget]\nepisodes = 2\nexecution_episodes = 1\n"
+    )
+}
+
+#[test]
+fn transfer_robustness_and_ablation_keys_are_validated() {
+    let ssa = "[\"ssa\"]";
+    // transfer: sources exist, cover every target's direction and are not targets.
+    rejects(&learned("transfer", ssa, ""), "transfer.sources", "missing");
+    rejects(
+        &learned("transfer", ssa, "[transfer]\nsources = [\"up-9\"]"),
+        "transfer.sources[0]",
+        "unknown section `up-9`",
+    );
+    rejects(
+        &learned("transfer", ssa, "[transfer]\nsources = [\"up-8\"]"),
+        "grid.sections[1]",
+        "no source of the down direction",
+    );
+    rejects(
+        &learned("transfer", ssa, "[transfer]\nsources = [\"up-1\", \"down-8\"]"),
+        "transfer.sources[0]",
+        "also a target",
+    );
+    let plan = parse(&learned(
+        "transfer",
+        ssa,
+        "[transfer]\nsources = [\"up-8\", \"down-8\"]",
+    ))
+    .unwrap();
+    let dirs: Vec<String> = plan
+        .cells
+        .iter()
+        .map(|c| c.config.partition_dir().display().to_string())
+        .collect();
+    assert_eq!(
+        dirs,
+        [
+            "experiment=transfer/algo=ddpg/variant=ssa/section=up-1/seed=1/source_section=up-8",
+            "experiment=transfer/algo=ddpg/variant=ssa/section=down-3/seed=1/source_section=down-8",
+        ]
+    );
+    // robustness: the original run plus the grid (the paper's 5 x 5 by default).
+    rejects(
+        &learned("robustness", ssa, "[robustness]\nepsilon_r = [0.0]"),
+        "robustness.epsilon_r[0]",
+        "must be in (0, 1]",
+    );
+    rejects(
+        &learned("robustness", ssa, "[robustness]\ndelta_r = [0.2, 0.2]"),
+        "robustness.delta_r[1]",
+        "listed twice",
+    );
+    let plan = parse(&learned("robustness", ssa, "")).unwrap();
+    assert_eq!(plan.cells.len(), 2 * (1 + 25));
+    let plan = parse(&learned(
+        "robustness",
+        ssa,
+        "[robustness]\nepsilon_r = [0.5]\ndelta_r = [0.1, 0.3]",
+    ))
+    .unwrap();
+    let ends: Vec<String> = plan.cells[..3]
+        .iter()
+        .map(|c| {
+            let d = c.config.partition_dir();
+            let n = d.components().count();
+            d.components()
+                .skip(n - 2)
+                .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                .collect::<Vec<_>>()
+                .join("/")
+        })
+        .collect();
+    assert_eq!(
+        ends,
+        [
+            "epsilon_r=0/delta_r=0",
+            "epsilon_r=0.5/delta_r=0.1",
+            "epsilon_r=0.5/delta_r=0.3"
+        ]
+    );
+    // ablation: ssa only, known structures, all seven by default.
+    rejects(
+        &learned("ablation", "[\"shield\"]", ""),
+        "grid.variants",
+        "only the `ssa` variant",
+    );
+    rejects(
+        &learned("ablation", ssa, "").replace("seeds", "learners = [\"wide\"]\nseeds"),
+        "grid.learners[0]",
+        "unknown learner structure `wide`",
+    );
+    assert_eq!(parse(&learned("ablation", ssa, "")).unwrap().cells.len(), 2 * 7);
+    // Keys of one kind are rejected in another.
+    rejects(
+        &learned("ablation", ssa, "[robustness]\nepsilon_r = [0.1]"),
+        "robustness",
+        "only for `experiment = \"robustness\"`",
+    );
+    let basic_key = with("[budget]", "[transfer]\nsources = [\"up-8\"]\n[budget]");
+    rejects(&basic_key, "transfer", "only for `experiment = \"transfer\"`");
 }
 
 #[test]
@@ -328,4 +437,22 @@ fn paper_pipeline_is_the_full_grid() {
 fn evidence_pipeline_is_valid() {
     let plan = Plan::load(Path::new("pipelines/evidence.toml")).unwrap();
     assert_eq!(plan.cells.len(), 2 * 2 * 3 * 3);
+}
+
+#[test]
+fn experiment_pipelines_are_the_papers_grids() {
+    let transfer = Plan::load(Path::new("pipelines/transfer.toml")).unwrap();
+    assert_eq!(transfer.cells.len(), 14 * 2);
+    for c in &transfer.cells {
+        let source = c.config.params.source_section.as_deref().unwrap();
+        let dir = c.config.section.split('-').next().unwrap();
+        assert_eq!(source, format!("{dir}-8"));
+    }
+    let robustness = Plan::load(Path::new("pipelines/robustness.toml")).unwrap();
+    assert_eq!(robustness.cells.len(), 2 * 2 * (1 + 25));
+    let ablation = Plan::load(Path::new("pipelines/ablation.toml")).unwrap();
+    assert_eq!(ablation.cells.len(), 2 * 2 * 7);
+    for plan in [&transfer, &robustness, &ablation] {
+        assert!(plan.cells.iter().all(|c| c.config.execution_episodes == 10));
+    }
 }

@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use super::experiments::ExperimentParams;
 use super::spec::{hex, Algo, Experiment, Variant};
 use super::PipelineError;
 use crate::env::EnvConfig;
@@ -39,6 +40,10 @@ pub struct CellConfig {
     pub line_file: String,
     pub line_sha256: String,
     pub env: EnvConfig,
+    /// The transfer / robustness / ablation settings of the cell; empty (and absent from the
+    /// canonical TOML, so basic keys do not move) for the basic experiment.
+    #[serde(skip_serializing_if = "ExperimentParams::is_empty")]
+    pub params: ExperimentParams,
 }
 
 impl CellConfig {
@@ -48,15 +53,20 @@ impl CellConfig {
     }
 
     /// The cell's folder relative to the pipeline's results folder (hive partitions).
+    /// Experiment settings add partitions after `seed=` ([`ExperimentParams::partitions`]).
     pub fn partition_dir(&self) -> PathBuf {
-        PathBuf::from(format!(
+        let mut dir = PathBuf::from(format!(
             "experiment={}/algo={}/variant={}/section={}/seed={}",
             self.experiment.as_str(),
             self.algo,
             self.variant.as_str(),
             self.section,
             self.seed
-        ))
+        ));
+        for (key, value) in self.params.partitions() {
+            dir.push(format!("{key}={value}"));
+        }
+        dir
     }
 }
 
@@ -237,6 +247,7 @@ mod tests {
             line_file: "lines/x.toml".into(),
             line_sha256: "ab".into(),
             env: EnvConfig::default(),
+            params: ExperimentParams::default(),
         }
     }
 
@@ -285,5 +296,11 @@ mod tests {
             config().partition_dir(),
             PathBuf::from("experiment=basic/algo=flat-out/variant=none/section=up-3/seed=1")
         );
+        let mut c = config();
+        c.params.epsilon_r = Some(0.1);
+        c.params.delta_r = Some(0.5);
+        assert!(c.partition_dir().ends_with("seed=1/epsilon_r=0.1/delta_r=0.5"));
+        assert!(!config().canonical_toml().contains("params"));
+        assert!(c.canonical_toml().contains("[params]"), "{}", c.canonical_toml());
     }
 }

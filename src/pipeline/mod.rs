@@ -5,6 +5,7 @@
 //! (`results/<pipeline>/experiment=.../algo=.../variant=.../section=.../seed=.../`).
 
 pub mod cell;
+pub mod experiments;
 pub mod run;
 pub mod runner;
 pub mod spec;

@@ -16,7 +16,7 @@ use rand_core::SeedableRng;
 use rayon::prelude::*;
 
 use super::cell::{decide, Cell, CellState, Decision, Rerun, Status, CODE_VERSION, SUCCESS_FILE};
-use super::runner::{runner_for, CellContext, RunnerError};
+use super::runner::{CellContext, RunnerError};
 use super::spec::Plan;
 use super::tables::{rfc3339_utc, write_tables, CellTimes, RunProvenance};
 use super::PipelineError;
@@ -267,13 +267,15 @@ fn compute(
         .section(&c.section)
         .map_err(|e| RunnerError::Failed(e.to_string()))?;
     let env = TrainEnv::new(section, plan.line.vehicle(), &c.env)?;
-    let runner = runner_for(c.algo).map_err(|e| RunnerError::Failed(e.to_string()))?;
+    let runner = super::experiments::runner_for_cell(c)
+        .map_err(|e| RunnerError::Failed(e.to_string()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
     let ctx = CellContext {
         config: c,
         section,
         vehicle: plan.line.vehicle(),
         env: &env,
+        line: &plan.line,
         stop,
         progress,
     };

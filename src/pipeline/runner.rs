@@ -29,6 +29,8 @@ use crate::vehicle::Vehicle;
 pub enum Phase {
     Training,
     Execution,
+    /// The transferability noise test: every action 1 behind the deployed actor's protection.
+    NoiseTest,
 }
 
 impl Phase {
@@ -36,6 +38,7 @@ impl Phase {
         match self {
             Phase::Training => "training",
             Phase::Execution => "execution",
+            Phase::NoiseTest => "noise-test",
         }
     }
 }
@@ -61,6 +64,9 @@ pub struct EpisodeSteps {
     /// Per transition, what a learned runner adds (empty for fixed policies and the optimum:
     /// their proposed action is the executed one, no protection, times not measured).
     pub details: Vec<StepExtra>,
+    /// Per transition, the shield's supervision speed at the step (km/h; empty without a
+    /// shield), see [`super::experiments::supervision_kmh`].
+    pub supervision_kmh: Vec<f64>,
 }
 
 /// A learned policy's step beyond its transition: the proposal, protection and wall times.
@@ -120,6 +126,9 @@ pub struct CellContext<'a> {
     pub section: &'a Section,
     pub vehicle: &'a Vehicle,
     pub env: &'a TrainEnv,
+    /// The whole line (experiments that use other sections than the cell's, e.g. a transfer
+    /// source).
+    pub line: &'a crate::line::Line,
     pub(crate) stop: &'a AtomicBool,
     pub(crate) progress: &'a (dyn Fn(u64) + Sync),
 }
@@ -200,6 +209,7 @@ impl CellRunner for FixedRunner {
                 episode,
                 transitions: run.transitions,
                 details: Vec::new(),
+                supervision_kmh: Vec::new(),
             });
             ctx.episodes_done(u64::from(episode) + 1);
         }
@@ -243,6 +253,7 @@ impl CellRunner for OptimalRunner {
                 episode: 0,
                 transitions: solution.episode.transitions,
                 details: Vec::new(),
+                supervision_kmh: Vec::new(),
             });
         }
         ctx.episodes_done(u64::from(ctx.config.execution_episodes));
@@ -258,13 +269,23 @@ impl CellRunner for OptimalRunner {
 
 /// SAC or DDPG in the cell's variant: Algorithm 2 ([`crate::ssa::run`]) with the paper's
 /// defaults. The warm-up is the paper's 1000 steps, capped at a tenth of the cell's expected
-/// training steps (`episodes x section steps / 10`) so short budgets still learn.
-struct LearnedRunner {
-    algo: Algo,
+/// training steps (`episodes x section steps / 10`) so short budgets still learn. An ablation
+/// cell's `learner` sets mu-hat's hidden layers.
+pub(crate) struct LearnedRunner {
+    pub(crate) algo: Algo,
+}
+
+/// What [`LearnedRunner::train`] leaves: the run, the trained agent and its shield.
+pub(crate) struct Trained {
+    pub(crate) run: crate::ssa::SsaRun,
+    pub(crate) agent: Box<dyn Agent>,
+    pub(crate) shield: Shield,
+    pub(crate) variant: crate::ssa::Variant,
+    pub(crate) config: SsaConfig,
 }
 
 impl LearnedRunner {
-    fn agent(&self, seed: u64) -> Result<Box<dyn Agent>, RunnerError> {
+    pub(crate) fn agent(&self, seed: u64) -> Result<Box<dyn Agent>, RunnerError> {
         let agent: Box<dyn Agent> = match self.algo {
             Algo::Ddpg => {
                 Box::new(Ddpg::new(DdpgConfig::default(), 3, seed).map_err(RunnerError::Failed)?)
@@ -275,8 +296,13 @@ impl LearnedRunner {
     }
 }
 
-impl CellRunner for LearnedRunner {
-    fn run(&self, ctx: &CellContext, rng: &mut ChaCha8Rng) -> Result<CellTables, RunnerError> {
+impl LearnedRunner {
+    /// Algorithm 2 on the cell's section: training, then the cell's execution episodes.
+    pub(crate) fn train(
+        &self,
+        ctx: &CellContext,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Trained, RunnerError> {
         use rand_core::Rng;
         let variant = match ctx.config.variant {
             Variant::Drl => crate::ssa::Variant::Drl,
@@ -294,7 +320,7 @@ impl CellRunner for LearnedRunner {
             .map_err(|e| RunnerError::Failed(e.to_string()))?;
         let episodes = ctx.config.training_episodes.max(1);
         let expected_steps = u64::from(episodes) * u64::from(ctx.env.n_steps());
-        let config = SsaConfig {
+        let mut config = SsaConfig {
             training: TrainingConfig {
                 episodes,
                 warmup_steps: TrainingConfig::default()
@@ -305,6 +331,9 @@ impl CellRunner for LearnedRunner {
             execution_episodes: ctx.config.execution_episodes,
             ..SsaConfig::default()
         };
+        if let Some(learner) = ctx.config.params.learner {
+            config.imitation_hidden = learner.hidden(&config.imitation_hidden);
+        }
         let stop = || ctx.stop.load(Ordering::Relaxed);
         let mut progress = |n| ctx.episodes_done(n);
         let run = crate::ssa::run(
@@ -320,6 +349,24 @@ impl CellRunner for LearnedRunner {
             SsaError::Interrupted => RunnerError::Interrupted,
             e => RunnerError::Failed(e.to_string()),
         })?;
+        Ok(Trained {
+            run,
+            agent,
+            shield,
+            variant,
+            config,
+        })
+    }
+}
+
+impl CellRunner for LearnedRunner {
+    fn run(&self, ctx: &CellContext, rng: &mut ChaCha8Rng) -> Result<CellTables, RunnerError> {
+        let Trained {
+            run,
+            shield,
+            variant,
+            ..
+        } = self.train(ctx, rng)?;
         let mut tables = CellTables::default();
         for (phase, results) in [
             (Phase::Training, &run.training),
@@ -342,12 +389,20 @@ impl CellRunner for LearnedRunner {
             steps: steps(&run.execution),
             wall_time_s: run.execution_wall_s,
         });
+        if variant != crate::ssa::Variant::Drl {
+            super::experiments::add_supervision(&mut tables, &shield);
+        }
         Ok(tables)
     }
 }
 
 /// One episode's rows: the episode, its recorded steps, its interventions.
-fn push_result(tables: &mut CellTables, env: &TrainEnv, phase: Phase, r: &EpisodeResult) {
+pub(crate) fn push_result(
+    tables: &mut CellTables,
+    env: &TrainEnv,
+    phase: Phase,
+    r: &EpisodeResult,
+) {
     tables.episodes.push(EpisodeRow {
         phase,
         episode: r.episode,
@@ -377,6 +432,7 @@ fn push_result(tables: &mut CellTables, env: &TrainEnv, phase: Phase, r: &Episod
                     transition_s: d.transition_s,
                 })
                 .collect(),
+            supervision_kmh: Vec::new(),
         });
     }
     tables

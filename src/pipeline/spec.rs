@@ -19,6 +19,21 @@
 //! [env]                                  # any env::EnvConfig setting, e.g. dx_m, reward.*
 //! ```
 //!
+//! The other experiment kinds ([`super::experiments`]) need learning algorithms and add:
+//!
+//! ```toml
+//! [transfer]                             # experiment = "transfer": grid.sections are targets
+//! sources = ["up-8", "down-8"]           # trained actors; a target gets those of its direction
+//! [robustness]                           # experiment = "robustness" (defaults: the paper's)
+//! epsilon_r = [0.1, 0.2, 0.3, 0.4, 0.5]  # probability of disturbing an action, in (0, 1]
+//! delta_r = [0.1, 0.2, 0.3, 0.4, 0.5]    # half-width of the disturbance, in (0, 2]
+//! [grid]                                 # experiment = "ablation" (variants = ["ssa"] only)
+//! learners = ["same", "half", "quarter", "double", "quadruple", "one-layer-less", "one-layer-more"]
+//! ```
+//!
+//! Their cells carry extra partitions after `seed=`: `source_section=`, `epsilon_r=` and
+//! `delta_r=` (the undisturbed original is `epsilon_r=0/delta_r=0`), `learner=`.
+//!
 //! Validation checks everything it can before it checks availability, so a pipeline whose only
 //! problem is an algorithm or experiment kind this build lacks says exactly that.
 
@@ -31,6 +46,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::cell::{Cell, CellConfig};
+use super::experiments::{self, RawKinds, RawRobustness, RawTransfer};
 use super::runner::runner_for;
 use super::PipelineError;
 use crate::env::{EnvConfig, TrainEnv};
@@ -49,6 +65,10 @@ struct RawPipeline {
     budget: RawBudget,
     #[serde(default)]
     env: EnvConfig,
+    /// `experiment = "transfer"`: the source sections ([`super::experiments`]).
+    transfer: Option<RawTransfer>,
+    /// `experiment = "robustness"`: the disturbance grid.
+    robustness: Option<RawRobustness>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -58,6 +78,8 @@ struct RawGrid {
     algos: Vec<String>,
     variants: Option<Vec<String>>,
     seeds: Vec<i64>,
+    /// `experiment = "ablation"`: the additional actor's structures.
+    learners: Option<Vec<String>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -113,9 +135,9 @@ impl Experiment {
             .map(|(_, e)| *e)
     }
 
-    /// Only the basic experiment exists until the agents land.
+    /// Every kind has its runners now ([`super::experiments`]).
     fn available(self) -> bool {
-        self == Experiment::Basic
+        true
     }
 }
 
@@ -294,6 +316,20 @@ impl Validator<'_> {
                 return Err(self.err(format!("grid.algos[{i}]"), why.to_string()));
             }
         }
+        let kinds = RawKinds {
+            experiment,
+            transfer: raw.transfer.as_ref(),
+            robustness: raw.robustness.as_ref(),
+            learners: raw.grid.learners.as_deref(),
+        };
+        let expansion = experiments::validate(
+            &kinds,
+            &line,
+            &sections,
+            &algos,
+            &variants,
+            &|key, problem| self.err(key, problem),
+        )?;
         let mut cells = Vec::new();
         for (algo, budget) in algos.iter().zip(&budgets) {
             let algo_variants: &[Variant] = if algo.learns() {
@@ -303,7 +339,12 @@ impl Validator<'_> {
             };
             for &variant in algo_variants {
                 for section in &sections {
-                    for &seed in &seeds {
+                    for (&seed, params) in seeds.iter().flat_map(|s| {
+                        expansion
+                            .for_section(&line, section)
+                            .into_iter()
+                            .map(move |p| (s, p))
+                    }) {
                         cells.push(Cell::new(CellConfig {
                             experiment,
                             algo: *algo,
@@ -315,6 +356,7 @@ impl Validator<'_> {
                             line_file: raw.line.clone(),
                             line_sha256: line_sha256.clone(),
                             env: raw.env.clone(),
+                            params,
                         }));
                     }
                 }

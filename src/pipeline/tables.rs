@@ -13,7 +13,7 @@ use crate::results::{write_parquet_atomic, Columns, ResultsError};
 use crate::trajectory::trajectory_batch;
 
 /// Version of the tables' schemas; bump it with any change to a column.
-pub const SCHEMA_VERSION: &str = "2";
+pub const SCHEMA_VERSION: &str = "3";
 pub const TABLES: [&str; 4] = ["episodes", "steps", "interventions", "timings"];
 
 /// Facts about the run shared by every cell: code and machine.
@@ -181,6 +181,21 @@ fn steps_batch(cell: &Cell, t: &CellTables) -> Result<RecordBatch, ResultsError>
             }
         })
         .collect();
+    // The shield's supervision curve where the runner recorded it, NaN elsewhere.
+    let supervision: Vec<f64> = t
+        .steps
+        .iter()
+        .flat_map(|e| {
+            let recorded = e.supervision_kmh.len() == e.transitions.len();
+            (0..e.transitions.len()).map(move |i| {
+                if recorded {
+                    e.supervision_kmh[i]
+                } else {
+                    f64::NAN
+                }
+            })
+        })
+        .collect();
     Columns::new()
         .dict("phase", keys().map(|(p, _)| p.as_str()))
         .u32("episode", keys().map(|(_, e)| e))
@@ -189,6 +204,7 @@ fn steps_batch(cell: &Cell, t: &CellTables) -> Result<RecordBatch, ResultsError>
         .bool("protected", extras.iter().map(|x| x.protected))
         .f64("get_action_s", extras.iter().map(|x| x.get_action_s))
         .f64("transition_s", extras.iter().map(|x| x.transition_s))
+        .f64("supervision_kmh", supervision.iter().copied())
         .into_batch("steps")
 }
 

@@ -350,10 +350,14 @@ pub fn tablecompare(data: &Results) -> Result<Result<Table, String>, ReportError
     Ok(Ok(table))
 }
 
+/// The episodes phase of the transfer noise test (every action 1 behind the deployed actor's
+/// protection), which the pipeline records in the transfer cell itself.
+pub const NOISE_PHASE: &str = "noise-test";
+
 /// Table 5, transferability: per target section, the deployed actor's running time, traction
-/// ("real") energy and protect times (means over execution episodes), the noise test (protect
-/// times of the all-1 action sequence, algo `constant:1`, in the same section) and the most
-/// distance steps an episode took there.
+/// ("real") energy and protect times (means over execution episodes), the noise test (mean
+/// protect times of the all-1 action sequence: the cell's `noise-test` episodes, else a
+/// `constant:1` cell of the same section) and the most distance steps an episode took there.
 pub fn table5(data: &Results) -> Result<Result<Table, String>, ReportError> {
     let Some(df) = execution_episodes(data, "transfer")? else {
         return Ok(Err(
@@ -365,6 +369,16 @@ pub fn table5(data: &Results) -> Result<Result<Table, String>, ReportError> {
     if has_source {
         keys.push("source_section");
     }
+    let noise_phase = match &data.episodes {
+        Some(e) => filter_eq(e, &[("experiment", "transfer"), ("phase", NOISE_PHASE)])?,
+        None => df.clear(),
+    };
+    let noise_stats = Stats::new(
+        &noise_phase,
+        &keys,
+        &["interventions", "steps"],
+        "table5 noise test",
+    )?;
     let stats = Stats::new(
         &df,
         &keys,
@@ -397,6 +411,7 @@ pub fn table5(data: &Results) -> Result<Result<Table, String>, ReportError> {
         stats
             .rows
             .iter()
+            .chain(&noise_stats.rows)
             .filter(|(k, _)| k[0] == section)
             .filter_map(|(_, v)| v.get("steps_max").copied())
             .fold(f64::NAN, f64::max)
@@ -411,11 +426,17 @@ pub fn table5(data: &Results) -> Result<Result<Table, String>, ReportError> {
             Some(src) => format!("{src} ({})", label(algo, variant)),
             None => label(algo, variant),
         };
-        let noise = stats
+        let noise = noise_stats
             .rows
-            .iter()
-            .find(|(k, _)| &k[0] == section && k[1] == NOISE_ALGO)
-            .and_then(|(_, v)| v.get("interventions_mean").copied());
+            .get(key)
+            .or_else(|| {
+                stats
+                    .rows
+                    .iter()
+                    .find(|(k, _)| &k[0] == section && k[1] == NOISE_ALGO)
+                    .map(|(_, v)| v)
+            })
+            .and_then(|v| v.get("interventions_mean").copied());
         table.rows.push(vec![
             num,
             dir,
