@@ -113,7 +113,10 @@ fn assert_supervised(steps: &[RecordBatch]) {
     assert!(finite * 10 >= sup.len() * 9, "{finite} of {}", sup.len());
     for (s, v) in sup.iter().zip(&v) {
         if s.is_finite() {
-            assert!(*v <= s + 1e-6, "speed {v} km/h above the supervision {s} km/h");
+            assert!(
+                *v <= s + 1e-6,
+                "speed {v} km/h above the supervision {s} km/h"
+            );
         }
     }
 }

@@ -149,7 +149,11 @@ fn transfer_robustness_and_ablation_keys_are_validated() {
         "no source of the down direction",
     );
     rejects(
-        &learned("transfer", ssa, "[transfer]\nsources = [\"up-1\", \"down-8\"]"),
+        &learned(
+            "transfer",
+            ssa,
+            "[transfer]\nsources = [\"up-1\", \"down-8\"]",
+        ),
         "transfer.sources[0]",
         "also a target",
     );
@@ -221,7 +225,10 @@ fn transfer_robustness_and_ablation_keys_are_validated() {
         "grid.learners[0]",
         "unknown learner structure `wide`",
     );
-    assert_eq!(parse(&learned("ablation", ssa, "")).unwrap().cells.len(), 2 * 7);
+    assert_eq!(
+        parse(&learned("ablation", ssa, "")).unwrap().cells.len(),
+        2 * 7
+    );
     // Keys of one kind are rejected in another.
     rejects(
         &learned("ablation", ssa, "[robustness]\nepsilon_r = [0.1]"),
@@ -229,7 +236,11 @@ fn transfer_robustness_and_ablation_keys_are_validated() {
         "only for `experiment = \"robustness\"`",
     );
     let basic_key = with("[budget]", "[transfer]\nsources = [\"up-8\"]\n[budget]");
-    rejects(&basic_key, "transfer", "only for `experiment = \"transfer\"`");
+    rejects(
+        &basic_key,
+        "transfer",
+        "only for `experiment = \"transfer\"`",
+    );
 }
 
 #[test]

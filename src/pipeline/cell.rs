@@ -299,8 +299,14 @@ mod tests {
         let mut c = config();
         c.params.epsilon_r = Some(0.1);
         c.params.delta_r = Some(0.5);
-        assert!(c.partition_dir().ends_with("seed=1/epsilon_r=0.1/delta_r=0.5"));
+        assert!(c
+            .partition_dir()
+            .ends_with("seed=1/epsilon_r=0.1/delta_r=0.5"));
         assert!(!config().canonical_toml().contains("params"));
-        assert!(c.canonical_toml().contains("[params]"), "{}", c.canonical_toml());
+        assert!(
+            c.canonical_toml().contains("[params]"),
+            "{}",
+            c.canonical_toml()
+        );
     }
 }

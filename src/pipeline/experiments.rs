@@ -357,7 +357,9 @@ fn robustness(
                 max: f64,
                 meaning: &str|
      -> Result<Vec<f64>, PipelineError> {
-        let values = values.cloned().unwrap_or_else(|| PAPER_DISTURBANCE.to_vec());
+        let values = values
+            .cloned()
+            .unwrap_or_else(|| PAPER_DISTURBANCE.to_vec());
         if values.is_empty() {
             return Err(err(key.into(), "empty: list at least one value".into()));
         }
@@ -610,7 +612,10 @@ impl CellRunner for DeployedRunner {
             tables.timings.push(TimingRow {
                 phase: phase.as_str(),
                 episodes,
-                steps: results.iter().map(|r: &EpisodeResult| u64::from(r.summary.steps)).sum(),
+                steps: results
+                    .iter()
+                    .map(|r: &EpisodeResult| u64::from(r.summary.steps))
+                    .sum(),
                 wall_time_s,
             });
         }

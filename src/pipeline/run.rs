@@ -267,8 +267,8 @@ fn compute(
         .section(&c.section)
         .map_err(|e| RunnerError::Failed(e.to_string()))?;
     let env = TrainEnv::new(section, plan.line.vehicle(), &c.env)?;
-    let runner = super::experiments::runner_for_cell(c)
-        .map_err(|e| RunnerError::Failed(e.to_string()))?;
+    let runner =
+        super::experiments::runner_for_cell(c).map_err(|e| RunnerError::Failed(e.to_string()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
     let ctx = CellContext {
         config: c,
