@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::hyper::CellHyper;
+use super::experiments::ExperimentParams;
 use super::spec::{hex, Algo, Experiment, Variant};
 use super::PipelineError;
 use crate::env::EnvConfig;
@@ -43,6 +44,10 @@ pub struct CellConfig {
     /// The hyperparameter sections the cell reads (`[hyper.sac]`, ...; none for fixed policies).
     #[serde(skip_serializing_if = "CellHyper::is_empty")]
     pub hyper: CellHyper,
+    /// The transfer / robustness / ablation settings of the cell; empty (and absent from the
+    /// canonical TOML, so basic keys do not move) for the basic experiment.
+    #[serde(skip_serializing_if = "ExperimentParams::is_empty")]
+    pub params: ExperimentParams,
 }
 
 impl CellConfig {
@@ -52,6 +57,7 @@ impl CellConfig {
     }
 
     /// The cell's folder relative to the pipeline's results folder (hive partitions).
+    /// Experiment settings add partitions after `seed=` ([`ExperimentParams::partitions`]).
     pub fn partition_dir(&self) -> PathBuf {
         let mut dir = PathBuf::from(format!(
             "experiment={}/algo={}/variant={}/section={}/seed={}",
@@ -61,7 +67,11 @@ impl CellConfig {
             self.section,
             self.seed
         ));
-        // Swept hyperparameters follow the seed (`.../seed=1/sac_actor_lr=3e-05`).
+        // Experiment settings, then swept hyperparameters, follow the seed
+        // (`.../seed=1/learner=half/sac_actor_lr=3e-05`).
+        for (key, value) in self.params.partitions() {
+            dir.push(format!("{key}={value}"));
+        }
         for (key, value) in self.hyper.partitions() {
             dir.push(format!("{key}={value}"));
         }
@@ -247,6 +257,7 @@ mod tests {
             line_sha256: "ab".into(),
             env: EnvConfig::default(),
             hyper: CellHyper::default(),
+            params: ExperimentParams::default(),
         }
     }
 
@@ -294,6 +305,18 @@ mod tests {
         assert_eq!(
             config().partition_dir(),
             PathBuf::from("experiment=basic/algo=flat-out/variant=none/section=up-3/seed=1")
+        );
+        let mut c = config();
+        c.params.epsilon_r = Some(0.1);
+        c.params.delta_r = Some(0.5);
+        assert!(c
+            .partition_dir()
+            .ends_with("seed=1/epsilon_r=0.1/delta_r=0.5"));
+        assert!(!config().canonical_toml().contains("params"));
+        assert!(
+            c.canonical_toml().contains("[params]"),
+            "{}",
+            c.canonical_toml()
         );
     }
 }

@@ -6,6 +6,7 @@
 
 pub mod cell;
 pub mod hyper;
+pub mod experiments;
 pub mod run;
 pub mod runner;
 pub mod spec;

@@ -28,6 +28,20 @@
 //! The hyperparameter sections and sweeps are validated by [`super::hyper`] (a bad LTL spec is an
 //! error at `shield.spec` with its column; an unknown swept key one at `grid.sweep."<key>"`), and
 //! each cell carries the sections its algorithm and variant read.
+//! The other experiment kinds ([`super::experiments`]) need learning algorithms and add:
+//!
+//! ```toml
+//! [transfer]                             # experiment = "transfer": grid.sections are targets
+//! sources = ["up-8", "down-8"]           # trained actors; a target gets those of its direction
+//! [robustness]                           # experiment = "robustness" (defaults: the paper's)
+//! epsilon_r = [0.1, 0.2, 0.3, 0.4, 0.5]  # probability of disturbing an action, in (0, 1]
+//! delta_r = [0.1, 0.2, 0.3, 0.4, 0.5]    # half-width of the disturbance, in (0, 2]
+//! [grid]                                 # experiment = "ablation" (variants = ["ssa"] only)
+//! learners = ["same", "half", "quarter", "double", "quadruple", "one-layer-less", "one-layer-more"]
+//! ```
+//!
+//! Their cells carry extra partitions after `seed=`: `source_section=`, `epsilon_r=` and
+//! `delta_r=` (the undisturbed original is `epsilon_r=0/delta_r=0`), `learner=`.
 //!
 //! Validation checks everything it can before it checks availability, so a pipeline whose only
 //! problem is an algorithm or experiment kind this build lacks says exactly that.
@@ -45,6 +59,7 @@ use super::hyper::{
     DdpgSettings, HyperPlan, HyperSettings, SacSettings, ShieldSettings, SsaSettings,
     TrainingSettings,
 };
+use super::experiments::{self, RawKinds, RawRobustness, RawTransfer};
 use super::runner::runner_for;
 use super::PipelineError;
 use crate::env::{EnvConfig, TrainEnv};
@@ -73,6 +88,10 @@ struct RawPipeline {
     training: TrainingSettings,
     #[serde(default)]
     ssa: SsaSettings,
+    /// `experiment = "transfer"`: the source sections ([`super::experiments`]).
+    transfer: Option<RawTransfer>,
+    /// `experiment = "robustness"`: the disturbance grid.
+    robustness: Option<RawRobustness>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -85,6 +104,8 @@ struct RawGrid {
     /// Dotted hyperparameter key -> the values to sweep ([`super::hyper`]).
     #[serde(default)]
     sweep: toml::Table,
+    /// `experiment = "ablation"`: the additional actor's structures.
+    learners: Option<Vec<String>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -140,9 +161,9 @@ impl Experiment {
             .map(|(_, e)| *e)
     }
 
-    /// Only the basic experiment exists until the agents land.
+    /// Every kind has its runners now ([`super::experiments`]).
     fn available(self) -> bool {
-        self == Experiment::Basic
+        true
     }
 }
 
@@ -322,6 +343,20 @@ impl Validator<'_> {
                 return Err(self.err(format!("grid.algos[{i}]"), why.to_string()));
             }
         }
+        let kinds = RawKinds {
+            experiment,
+            transfer: raw.transfer.as_ref(),
+            robustness: raw.robustness.as_ref(),
+            learners: raw.grid.learners.as_deref(),
+        };
+        let expansion = experiments::validate(
+            &kinds,
+            &line,
+            &sections,
+            &algos,
+            &variants,
+            &|key, problem| self.err(key, problem),
+        )?;
         let mut cells = Vec::new();
         for (algo, budget) in algos.iter().zip(&budgets) {
             let algo_variants: &[Variant] = if algo.learns() {
@@ -331,7 +366,12 @@ impl Validator<'_> {
             };
             for &variant in algo_variants {
                 for section in &sections {
-                    for &seed in &seeds {
+                    for (&seed, params) in seeds.iter().flat_map(|s| {
+                        expansion
+                            .for_section(&line, section)
+                            .into_iter()
+                            .map(move |p| (s, p))
+                    }) {
                         // One cell per combination of the swept values this cell reads.
                         for swept in hyper.cells_for(*algo, variant) {
                             cells.push(Cell::new(CellConfig {
@@ -346,6 +386,7 @@ impl Validator<'_> {
                                 line_sha256: line_sha256.clone(),
                                 env: swept.env,
                                 hyper: swept.hyper,
+                                params: params.clone(),
                             }));
                         }
                     }
