@@ -40,7 +40,7 @@ use crate::episode::Transition;
 use crate::line::{Direction, Line};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::Mlp;
-use crate::shield::{Shield, ShieldConfig};
+use crate::shield::Shield;
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
 use crate::ssa::{EpisodeResult, SsaConfig, SsaError};
 use crate::units::mps_to_kmh;

@@ -21,7 +21,7 @@ use crate::line::Section;
 use crate::optimal::{solve, OptimalConfig};
 use crate::policy::{FixedController, FixedPolicy};
 use crate::shield::Shield;
-use crate::ssa::{EpisodeResult, SsaError};
+use crate::ssa::{EpisodeResult, SsaConfig, SsaError};
 use crate::vehicle::Vehicle;
 
 /// Training or execution (the paper trains, then executes the trained policy).
