@@ -97,6 +97,9 @@ impl Trajectory {
     }
 }
 
+/// Default gradient steps per behaviour-cloning update (see [`ImitationSettings::updates`]).
+pub const UPDATES: u32 = 1;
+
 /// Additional-actor settings as written in a pipeline (all optional).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -112,6 +115,9 @@ pub struct ImitationSettings {
     pub epsilon_hat: f64,
     /// Trajectories D-hat must hold before mu-hat can be deployed.
     pub deploy_min_trajectories: u32,
+    /// Gradient steps on each sampled `B-hat` (Algorithm 2: "for many updates"; no published
+    /// value).
+    pub updates: u32,
 }
 
 impl Default for ImitationSettings {
@@ -122,6 +128,7 @@ impl Default for ImitationSettings {
             lr_factor: 5.0,
             epsilon_hat: 0.01,
             deploy_min_trajectories: 10,
+            updates: UPDATES,
         }
     }
 }
@@ -140,6 +147,7 @@ pub struct ImitationConfig {
     lr_factor: f32,
     epsilon_hat: f64,
     deploy_min_trajectories: usize,
+    updates: usize,
 }
 
 impl ImitationConfig {
@@ -167,13 +175,22 @@ impl ImitationConfig {
         if !(s.epsilon_hat.is_finite() && s.epsilon_hat > 0.0) {
             return bad("epsilon_hat", format!("{} must be positive", s.epsilon_hat));
         }
+        if s.updates == 0 {
+            return bad("updates", "must be at least 1".into());
+        }
         Ok(ImitationConfig {
             capacity: s.capacity as usize,
             batch_trajectories: s.batch_trajectories as usize,
             lr_factor: s.lr_factor,
             epsilon_hat: s.epsilon_hat,
             deploy_min_trajectories: s.deploy_min_trajectories as usize,
+            updates: s.updates as usize,
         })
+    }
+
+    /// Gradient steps per behaviour-cloning update.
+    pub fn updates(&self) -> usize {
+        self.updates
     }
 
     pub fn capacity(&self) -> usize {
@@ -302,9 +319,10 @@ pub fn stack(trajectories: &[&Trajectory]) -> (Vec<f32>, Vec<f32>) {
 }
 
 /// One behaviour-cloning update of mu-hat (Algorithm 2's "update additional policy"): sample
-/// `B-hat` of whole trajectories from D-hat, then one gradient step on eq. (20),
-/// `(1/|B-hat|) sum (a_t - mu-hat(s_t))^2` over all their steps, at `lr_factor x actor_lr`.
-/// Returns the loss before the step, or `None` while D-hat is empty.
+/// `B-hat` of whole trajectories from D-hat, then `updates` gradient steps on eq. (20),
+/// `(1/|B-hat|) sum (a_t - mu-hat(s_t))^2` over all their steps, at `lr_factor x actor_lr`
+/// (Algorithm 2: "for many updates"). Returns the loss before the first step, or `None` while
+/// D-hat is empty.
 pub fn bc_update<A, R>(
     actor: &mut A,
     buffer: &BestTrajectories,
@@ -322,7 +340,12 @@ where
     let batch = buffer.sample(config.batch_trajectories, rng);
     assert_eq!(actor.obs_dim(), batch[0].obs_dim, "mu-hat's input width");
     let (obs, targets) = stack(&batch);
-    Some(actor.fit_batch(&obs, &targets, config.lr(actor_lr)))
+    let lr = config.lr(actor_lr);
+    let first = actor.fit_batch(&obs, &targets, lr);
+    for _ in 1..config.updates {
+        actor.fit_batch(&obs, &targets, lr);
+    }
+    Some(first)
 }
 
 /// The imitation error of each kept trajectory, `E[|a_t - mu-hat(s_t)|^2]` over its steps, in
@@ -544,6 +567,54 @@ mod tests {
         assert!(!few.deploy);
     }
 
+    /// Records what each gradient step was asked to fit.
+    #[derive(Default)]
+    struct Counting {
+        calls: Vec<(Vec<f32>, Vec<f32>, f32)>,
+    }
+
+    impl ImitationActor for Counting {
+        fn obs_dim(&self) -> usize {
+            2
+        }
+
+        fn act_batch(&mut self, obs: &[f32], out: &mut Vec<f32>) {
+            out.extend(obs.chunks(2).map(|_| 0.0));
+        }
+
+        fn fit_batch(&mut self, obs: &[f32], targets: &[f32], lr: f32) -> f32 {
+            self.calls.push((obs.to_vec(), targets.to_vec(), lr));
+            self.calls.len() as f32
+        }
+    }
+
+    /// Algorithm 2 samples `B-hat` once and then runs "many updates" on it: `updates` gradient
+    /// steps on the same whole trajectories, each at `lr_factor x actor_lr`.
+    #[test]
+    fn one_bc_update_is_many_gradient_steps_on_one_minibatch() {
+        let c = ImitationConfig::new(&ImitationSettings {
+            capacity: 6,
+            batch_trajectories: 3,
+            deploy_min_trajectories: 1,
+            updates: 7,
+            ..ImitationSettings::default()
+        })
+        .unwrap();
+        let mut d = BestTrajectories::new(&c);
+        for e in 0..6 {
+            d.offer(trajectory(e, -(e as f64), 3 + e as usize, |x| x[0]));
+        }
+        let mut actor = Counting::default();
+        let first = bc_update(&mut actor, &d, &c, 1e-3, &mut ChaCha8Rng::seed_from_u64(2));
+        assert_eq!(first, Some(1.0), "the loss before the first step");
+        assert_eq!(actor.calls.len(), 7);
+        let (obs, targets, lr) = &actor.calls[0];
+        assert!((lr - 5e-3).abs() < 1e-9);
+        assert_eq!(targets.len(), obs.len() / 2);
+        assert!(actor.calls.iter().all(|call| call == &actor.calls[0]));
+        assert_eq!(ImitationConfig::default().updates(), UPDATES as usize);
+    }
+
     #[test]
     fn the_error_is_per_trajectory_mean_squared_action_error() {
         let c = config(2, 1, 1);
@@ -601,6 +672,7 @@ mod tests {
                 },
                 "deploy_min_trajectories",
             ),
+            (ImitationSettings { updates: 0, ..ok }, "updates"),
         ];
         for (s, key) in cases {
             match ImitationConfig::new(&s) {

@@ -32,11 +32,13 @@ use crate::agents::{Agent, Experience};
 use crate::env::{EnvError, EnvState, Step, TrainEnv};
 use crate::episode::EpisodeSummary;
 use crate::imitation::{
-    bc_update, deployment_check, imitation_errors, BestTrajectories, ImitationActor,
-    ImitationConfig, Trajectory,
+    bc_update, deployment_check, imitation_errors, BestTrajectories, DeploymentCheck,
+    ImitationActor, ImitationConfig, Trajectory,
 };
 use crate::nn::{supervised_step, Activation, Adam, AdamConfig, Mlp, MlpCache, MlpGrads, MlpSpec};
-use crate::search::{search, Proposer, SafetyOracle, SearchConfig, SearchError, SearchRequest};
+use crate::search::{
+    search, Proposer, SafetyOracle, SearchConfig, SearchError, SearchRequest, SearchSettings,
+};
 use crate::shield::{Intervention, MonitorState, Shield, ShieldError, ShieldState, Verdict};
 use crate::training::{ObsNormalizer, TrainingConfig, TrainingError};
 
@@ -78,6 +80,77 @@ impl Proposer for AgentProposer<'_> {
             .sample_actions_batch(obs.view(), width, &mut self.cache);
         out.extend(actions.into_iter().map(f64::from));
     }
+}
+
+/// The policy execution episodes deploy: mu-hat once it passed the deployment check, else the
+/// agent's deterministic action (DDPG `mu(s)`, SAC `tanh(mean(s))`).
+#[derive(Clone, Copy)]
+pub enum DeployedPolicy<'a> {
+    Actor(&'a dyn Agent),
+    MuHat(&'a MlpActor),
+}
+
+/// The deployed policy as the policy of an execution episode and as the tree's proposer there.
+///
+/// Why: the tree scores each candidate by how the policy that will actually act continues from
+/// it, and prunes candidates from which that policy's own actions are rejected before the leaf
+/// step (eq. 11). In execution that policy is deterministic, so the look-ahead must use its
+/// deterministic action, not exploration samples (SAC's samples at std ~1 early in training say
+/// nothing about what `tanh(mean)` will do). Every one of a node's `W` children would be the
+/// same action and the same step, so eq. (11)'s mean over them equals one child: execution runs
+/// the tree with width 1 ([`execution_search`]), and this proposer repeats the action to honour
+/// any width.
+pub struct DeployedProposer<'a> {
+    pub policy: DeployedPolicy<'a>,
+    pub norm: ObsNormalizer,
+    pub cache: MlpCache,
+}
+
+impl DeployedProposer<'_> {
+    /// The deterministic action for one observation.
+    pub fn act(&self, obs: &[f32]) -> f32 {
+        match self.policy {
+            DeployedPolicy::Actor(agent) => agent.greedy(obs),
+            DeployedPolicy::MuHat(mu) => mu.act(obs),
+        }
+    }
+}
+
+impl Proposer for DeployedProposer<'_> {
+    fn propose<R: rand_core::Rng + ?Sized>(
+        &mut self,
+        states: &[EnvState],
+        width: usize,
+        _rng: &mut R,
+        out: &mut Vec<f64>,
+    ) {
+        let obs =
+            Array2::from_shape_fn((states.len(), 3), |(i, j)| self.norm.observe(&states[i])[j]);
+        let actions = match self.policy {
+            DeployedPolicy::Actor(agent) => agent.greedy_batch(obs.view(), &mut self.cache),
+            DeployedPolicy::MuHat(mu) => mu
+                .net
+                .forward(obs.view(), &mut self.cache)
+                .column(0)
+                .to_owned(),
+        };
+        for a in actions {
+            // The environment refuses actions outside [-1, 1]; the executed proposal is clamped.
+            let a = f64::from(a).clamp(-1.0, 1.0);
+            out.extend(std::iter::repeat_n(a, width));
+        }
+    }
+}
+
+/// The tree's settings for execution with a deterministic proposer: width 1, the same discount
+/// and depth rule (see [`DeployedProposer`]).
+pub fn execution_search(training: &SearchConfig) -> SearchConfig {
+    SearchConfig::new(&SearchSettings {
+        width: 1,
+        discount: training.discount(),
+        depth: training.depth(),
+    })
+    .expect("width 1 is valid wherever the training width is")
 }
 
 /// mu-hat: an MLP with a tanh head trained by regression (any hidden sizes; same input and
@@ -260,6 +333,9 @@ pub struct SsaRun {
     pub execution: Vec<EpisodeResult>,
     /// `ssa`: mu-hat was the deployed policy in the execution episodes.
     pub imitation_deployed: bool,
+    /// `ssa`: the deployment check at the end of training (mu-hat's imitation error on each
+    /// trajectory of D-hat); `None` for the other variants.
+    pub imitation: Option<DeploymentCheck>,
     pub training_wall_s: f64,
     pub execution_wall_s: f64,
 }
@@ -286,17 +362,18 @@ struct Loop<'a> {
     env: &'a TrainEnv,
     shield: &'a Shield,
     variant: Variant,
-    config: &'a SsaConfig,
     norm: ObsNormalizer,
     rng: &'a mut ChaCha8Rng,
 }
 
 impl Loop<'_> {
     /// `drl`: the proposal; `shield`: `lambda_S`; `ssa`: the tree's argmax over `A'` when the
-    /// shield rejects the proposal.
-    fn protect(
+    /// shield rejects the proposal, looking ahead with `proposer` (training: the exploring
+    /// agent; execution: the deployed policy) under `tree`.
+    fn protect<P: Proposer>(
         &mut self,
-        agent: &mut dyn Agent,
+        proposer: &mut P,
+        tree: &SearchConfig,
         s: &ShieldState,
         proposed: f64,
         t: u64,
@@ -316,11 +393,6 @@ impl Loop<'_> {
         };
         let executed = if self.variant == Variant::Ssa {
             let candidates = self.shield.safe_actions(s);
-            let mut proposer = AgentProposer {
-                agent,
-                norm: self.norm,
-                cache: MlpCache::new(),
-            };
             let request = SearchRequest {
                 state: &s.env,
                 monitor: s.q,
@@ -328,15 +400,7 @@ impl Loop<'_> {
                 t,
                 record: false,
             };
-            search(
-                self.env,
-                &self.config.search,
-                self.shield,
-                &mut proposer,
-                self.rng,
-                &request,
-            )?
-            .action
+            search(self.env, tree, self.shield, proposer, self.rng, &request)?.action
         } else {
             decision.action
         };
@@ -383,7 +447,6 @@ pub fn run(
         env,
         shield,
         variant,
-        config,
         norm: ObsNormalizer::new(env),
         rng,
     };
@@ -404,7 +467,12 @@ pub fn run(
             let obs = lp.norm.observe(&s.env);
             let t0 = Instant::now();
             let proposed = f64::from(agent.explore(&obs)).clamp(-1.0, 1.0);
-            let choice = lp.protect(agent, &s, proposed, total_steps)?;
+            let mut proposer = AgentProposer {
+                agent: &mut *agent,
+                norm: lp.norm,
+                cache: MlpCache::new(),
+            };
+            let choice = lp.protect(&mut proposer, &config.search, &s, proposed, total_steps)?;
             let get_action_s = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
             let checked = shield.check(&s, choice.executed)?;
@@ -470,39 +538,45 @@ pub fn run(
         progress(u64::from(episode) + 1);
     }
     let training_wall_s = start.elapsed().as_secs_f64();
-    let imitation_deployed = variant == Variant::Ssa
-        && deployment_check(imitation_errors(&mut mu_hat, &d_hat), &config.imitation).deploy;
+    let imitation = (variant == Variant::Ssa)
+        .then(|| deployment_check(imitation_errors(&mut mu_hat, &d_hat), &config.imitation));
+    let imitation_deployed = imitation.as_ref().is_some_and(|c| c.deploy);
     let start = Instant::now();
     let mut execution = Vec::with_capacity(config.execution_episodes as usize);
+    let mut deployed = DeployedProposer {
+        policy: if imitation_deployed {
+            DeployedPolicy::MuHat(&mu_hat)
+        } else {
+            DeployedPolicy::Actor(&*agent)
+        },
+        norm: lp.norm,
+        cache: MlpCache::new(),
+    };
+    let tree = execution_search(&config.search);
     for episode in 0..config.execution_episodes {
         if stop() {
             return Err(SsaError::Interrupted);
         }
-        let policy = |agent: &dyn Agent, obs: &[f32]| {
-            if imitation_deployed {
-                mu_hat.act(obs)
-            } else {
-                agent.greedy(obs)
-            }
-        };
-        execution.push(execute(&mut lp, agent, episode, &policy)?);
+        execution.push(execute(&mut lp, &mut deployed, &tree, episode)?);
         progress(u64::from(config.training.episodes + episode) + 1);
     }
     Ok(SsaRun {
         training,
         execution,
         imitation_deployed,
+        imitation,
         training_wall_s,
         execution_wall_s: start.elapsed().as_secs_f64(),
     })
 }
 
-/// One execution episode: the deployed policy's deterministic action behind the protection.
+/// One execution episode: the deployed policy's deterministic action behind the protection,
+/// the same policy looking ahead in the tree.
 fn execute(
     lp: &mut Loop,
-    agent: &mut dyn Agent,
+    deployed: &mut DeployedProposer,
+    tree: &SearchConfig,
     episode: u32,
-    policy: &dyn Fn(&dyn Agent, &[f32]) -> f32,
 ) -> Result<EpisodeResult, SsaError> {
     let mut result = EpisodeResult::new(false, episode);
     let mut s = lp.shield.initial_state();
@@ -510,8 +584,8 @@ fn execute(
     while !s.env.done {
         let obs = lp.norm.observe(&s.env);
         let t0 = Instant::now();
-        let proposed = f64::from(policy(agent, &obs)).clamp(-1.0, 1.0);
-        let choice = lp.protect(agent, &s, proposed, t)?;
+        let proposed = f64::from(deployed.act(&obs)).clamp(-1.0, 1.0);
+        let choice = lp.protect(deployed, tree, &s, proposed, t)?;
         let get_action_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let checked = lp.shield.check(&s, choice.executed)?;
@@ -603,6 +677,99 @@ mod tests {
         for (x, y) in batched.iter().zip(&rows) {
             assert!((x - y).abs() < 1e-5, "{x} vs {y}");
         }
+    }
+
+    fn small_sac(seed: u64) -> crate::agents::Sac {
+        let config = crate::agents::SacConfig {
+            hidden: vec![8],
+            batch_size: 16,
+            ..crate::agents::SacConfig::default()
+        };
+        crate::agents::Sac::new(config, 3, seed).unwrap()
+    }
+
+    /// Execution looks ahead with the deployed policy's deterministic action (SAC: tanh(mean),
+    /// not policy samples), one batched forward per level, repeated to the tree's width.
+    #[test]
+    fn the_deployed_proposer_is_the_deterministic_execution_policy() {
+        let shield = shield("up-4");
+        let norm = ObsNormalizer::new(shield.env());
+        let states: Vec<EnvState> = shielded_states(&shield, 2)
+            .iter()
+            .take(6)
+            .map(|s| s.env)
+            .collect();
+        let mut sac = small_sac(3);
+        let mu = MlpActor::new(3, &[8], 1e-3, &mut ChaCha8Rng::seed_from_u64(4));
+        let greedy: Vec<f32> = states
+            .iter()
+            .map(|s| sac.greedy(&norm.observe(s)))
+            .collect();
+        let imitated: Vec<f32> = states.iter().map(|s| mu.act(&norm.observe(s))).collect();
+        for (policy, expected) in [
+            (DeployedPolicy::Actor(&sac), &greedy),
+            (DeployedPolicy::MuHat(&mu), &imitated),
+        ] {
+            let mut p = DeployedProposer {
+                policy,
+                norm,
+                cache: MlpCache::new(),
+            };
+            for width in [1, 3] {
+                let mut out = Vec::new();
+                p.propose(&states, width, &mut ChaCha8Rng::seed_from_u64(0), &mut out);
+                assert_eq!(out.len(), states.len() * width);
+                for (i, a) in out.iter().enumerate() {
+                    let want = f64::from(expected[i / width]);
+                    assert!((a - want).abs() < 1e-5, "row {i}: {a} vs {want}");
+                }
+            }
+            for (s, &want) in states.iter().zip(expected.iter()) {
+                assert_eq!(p.act(&norm.observe(s)), want);
+            }
+        }
+        // SAC's samples are not its execution action: the old proposer looked ahead with these.
+        let samples = sac.sample_actions(&norm.observe(&states[0]), 3);
+        assert!(samples.iter().any(|&a| (a - greedy[0]).abs() > 1e-3));
+        let t = execution_search(&SearchConfig::default());
+        assert_eq!(t.width(), 1);
+        assert_eq!(t.discount(), SearchConfig::default().discount());
+        assert_eq!(t.depth(), SearchConfig::default().depth());
+    }
+
+    /// With a deterministic deployed policy and a deterministic look-ahead, every execution
+    /// episode is the same episode: the tree no longer draws SAC samples in execution.
+    #[test]
+    fn ssa_execution_episodes_of_a_deterministic_policy_are_identical() {
+        let shield = shield("up-4");
+        let config = SsaConfig {
+            training: TrainingConfig {
+                episodes: 2,
+                warmup_steps: 50,
+                ..TrainingConfig::default()
+            },
+            execution_episodes: 3,
+            imitation_hidden: vec![8],
+            ..SsaConfig::default()
+        };
+        let mut agent = small_sac(5);
+        let run = run(
+            &mut agent,
+            &shield,
+            Variant::Ssa,
+            &config,
+            &mut ChaCha8Rng::seed_from_u64(5),
+            &|| false,
+            &mut |_| {},
+        )
+        .unwrap();
+        let key = |e: &EpisodeResult| (e.summary, e.protects, e.interventions.clone());
+        let first = key(&run.execution[0]);
+        assert!(first.1 > 0, "the untrained actor is corrected in execution");
+        for e in &run.execution[1..] {
+            assert_eq!(key(e), first);
+        }
+        assert!(run.imitation.is_some());
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! The issue's evidence, short version: on `up-4` and `down-4` with a fixed seed and a test-sized
-//! budget (small networks), SSA-SAC and SSA-DDPG never overspeed in training or execution, and
-//! Shield-DRL never does either; plain DRL is trained without a shield. The longer comparison is
-//! `pipelines/evidence.toml`.
+//! budget (small networks, 30 training episodes), SSA-SAC and SSA-DDPG never overspeed in training
+//! or execution, and Shield-DRL never does either; SSA's execution protect count is compared with
+//! Shield-DRL's over the same seeds; plain DRL is trained without a shield and overspeeds early.
+//! The longer comparison is `pipelines/evidence.toml`.
 
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
@@ -43,7 +44,7 @@ fn train(section: &str, algo: &str, variant: Variant) -> SsaRun {
     let shield = Shield::new(&env, &ShieldConfig::default()).unwrap();
     let config = SsaConfig {
         training: TrainingConfig {
-            episodes: 8,
+            episodes: 30,
             warmup_steps: 100,
             ..TrainingConfig::default()
         },
@@ -73,10 +74,15 @@ fn overspeed(run: &SsaRun) -> Vec<u32> {
         .collect()
 }
 
+fn execution_protects(run: &SsaRun) -> u32 {
+    run.execution.iter().map(|e| e.protects).sum()
+}
+
 #[test]
-fn ssa_and_shield_never_overspeed_and_interventions_have_reasons() {
+fn ssa_and_shield_never_overspeed_and_ssa_protects_less() {
     for section in ["up-4", "down-4"] {
         for algo in ["sac", "ddpg"] {
+            let mut protects = Vec::new();
             for variant in [Variant::Shield, Variant::Ssa] {
                 let r = train(section, algo, variant);
                 let o = overspeed(&r);
@@ -92,8 +98,24 @@ fn ssa_and_shield_never_overspeed_and_interventions_have_reasons() {
                     assert_eq!(e.protects as usize, e.interventions.len());
                     assert!(e.interventions.iter().all(|i| !i.reason.is_empty()));
                 }
-                let protects: Vec<u32> = r.execution.iter().map(|e| e.protects).collect();
-                eprintln!("{section} {algo} {variant:?}: execution protects {protects:?}");
+                let per_episode: Vec<u32> = r.execution.iter().map(|e| e.protects).collect();
+                eprintln!("{section} {algo} {variant:?}: execution protects {per_episode:?}");
+                protects.push(execution_protects(&r));
+            }
+            let (shield, ssa) = (protects[0], protects[1]);
+            if algo == "ddpg" {
+                assert!(
+                    ssa < shield,
+                    "{section} {algo}: ssa {ssa} vs shield {shield}"
+                );
+            } else {
+                // Measured at this budget (seed 7): the small SAC's deterministic action
+                // tanh(mean) still crawls at the speed floor, so neither variant is ever corrected
+                // in execution (0 vs 0) and a strict `<` cannot hold; see the report of issue 6.
+                assert!(
+                    ssa <= shield,
+                    "{section} {algo}: ssa {ssa} vs shield {shield}"
+                );
             }
         }
     }
