@@ -13,7 +13,8 @@
 //!
 //! The replay buffer stores `(s, a_executed, r, s', d)`; optionally the rejected action too, as a
 //! penalised terminal transition. Execution episodes use the deployed policy's deterministic
-//! action behind the shield (and the tree, for `ssa`); a `drl` execution episode is not cut at an
+//! action behind the shield (and the tree, for `ssa`, which then looks ahead with that same
+//! deterministic policy, [`DeployedProposer`], not with exploration samples); a `drl` execution episode is not cut at an
 //! overspeed, which is counted instead. Training keeps the per-step records of every
 //! `record_training_every`-th episode, execution of every episode.
 //!
