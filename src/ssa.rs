@@ -90,7 +90,7 @@ impl Proposer for AgentProposer<'_> {
 #[derive(Clone, Copy)]
 pub enum DeployedPolicy<'a> {
     Actor(&'a dyn Agent),
-    MuHat(&'a MlpActor),
+    MuHat(&'a Mlp),
 }
 
 /// The deployed policy as the policy of an execution episode and as the tree's proposer there.
@@ -114,7 +114,7 @@ impl DeployedProposer<'_> {
     pub fn act(&self, obs: &[f32]) -> f32 {
         match self.policy {
             DeployedPolicy::Actor(agent) => agent.greedy(obs),
-            DeployedPolicy::MuHat(mu) => mu.act(obs),
+            DeployedPolicy::MuHat(mu) => mu.forward_one(obs, &mut Vec::new())[0],
         }
     }
 }
@@ -131,11 +131,9 @@ impl Proposer for DeployedProposer<'_> {
             Array2::from_shape_fn((states.len(), 3), |(i, j)| self.norm.observe(&states[i])[j]);
         let actions = match self.policy {
             DeployedPolicy::Actor(agent) => agent.greedy_batch(obs.view(), &mut self.cache),
-            DeployedPolicy::MuHat(mu) => mu
-                .net
-                .forward(obs.view(), &mut self.cache)
-                .column(0)
-                .to_owned(),
+            DeployedPolicy::MuHat(mu) => {
+                mu.forward(obs.view(), &mut self.cache).column(0).to_owned()
+            }
         };
         for a in actions {
             // The environment refuses actions outside [-1, 1]; the executed proposal is clamped.
@@ -551,7 +549,7 @@ pub fn run(
     let mut execution = Vec::with_capacity(config.execution_episodes as usize);
     let mut deployed = DeployedProposer {
         policy: if imitation_deployed {
-            DeployedPolicy::MuHat(&mu_hat)
+            DeployedPolicy::MuHat(&mu_hat.net)
         } else {
             DeployedPolicy::Actor(&*agent)
         },
@@ -563,7 +561,8 @@ pub fn run(
         if stop() {
             return Err(SsaError::Interrupted);
         }
-        execution.push(execute(&mut lp, &mut deployed, &tree, episode)?);
+        let proposal = |d: &DeployedProposer, obs: &[f32]| d.act(obs);
+        execution.push(execute(&mut lp, &mut deployed, &tree, episode, &proposal)?);
         progress(u64::from(config.training.episodes + episode) + 1);
     }
     Ok(SsaRun {
@@ -584,6 +583,7 @@ fn execute(
     deployed: &mut DeployedProposer,
     tree: &SearchConfig,
     episode: u32,
+    proposal: &dyn Fn(&DeployedProposer, &[f32]) -> f32,
 ) -> Result<EpisodeResult, SsaError> {
     let mut result = EpisodeResult::new(false, episode);
     let mut s = lp.shield.initial_state();
@@ -591,7 +591,7 @@ fn execute(
     while !s.env.done {
         let obs = lp.norm.observe(&s.env);
         let t0 = Instant::now();
-        let proposed = f64::from(deployed.act(&obs)).clamp(-1.0, 1.0);
+        let proposed = f64::from(proposal(deployed, &obs)).clamp(-1.0, 1.0);
         let choice = lp.protect(deployed, tree, &s, proposed, t)?;
         let get_action_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
@@ -715,7 +715,7 @@ mod tests {
         let imitated: Vec<f32> = states.iter().map(|s| mu.act(&norm.observe(s))).collect();
         for (policy, expected) in [
             (DeployedPolicy::Actor(&sac), &greedy),
-            (DeployedPolicy::MuHat(&mu), &imitated),
+            (DeployedPolicy::MuHat(&mu.net), &imitated),
         ] {
             let mut p = DeployedProposer {
                 policy,

@@ -466,13 +466,13 @@ episodes = 2
 execution_episodes = 1
 "#;
 
-fn learned(extra: &str) -> String {
+fn with_hyper(extra: &str) -> String {
     format!("{LEARNED}{extra}\n")
 }
 
 /// `LEARNED` with `lines` inserted under `[grid]` (a `[grid.sweep]` table must come after it).
 fn swept(lines: &str) -> String {
-    learned(&format!("[grid.sweep]\n{lines}"))
+    with_hyper(&format!("[grid.sweep]\n{lines}"))
 }
 
 #[test]
@@ -570,11 +570,11 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         ),
     ];
     for (extra, key, problem) in cases {
-        rejects(&learned(extra), key, problem);
+        rejects(&with_hyper(extra), key, problem);
     }
     for section in ["shield", "ddpg", "sac", "training", "ssa"] {
         rejects(
-            &learned(&format!("[{section}]\ncolour = 3")),
+            &with_hyper(&format!("[{section}]\ncolour = 3")),
             "colour",
             "unknown field",
         );
@@ -584,21 +584,21 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
 #[test]
 fn a_bad_shield_spec_is_a_validation_error_with_its_position() {
     rejects(
-        &learned("[shield]\nspec = \"G(within_limit\""),
+        &with_hyper("[shield]\nspec = \"G(within_limit\""),
         "shield.spec",
         "column",
     );
     rejects(
-        &learned("[shield]\nspec = \"G(within_limit) & G(fast)\""),
+        &with_hyper("[shield]\nspec = \"G(within_limit) & G(fast)\""),
         "shield.spec",
         "fast",
     );
     rejects(
-        &learned("[shield]\nspec = \"G(within_limit) & F(stopped)\""),
+        &with_hyper("[shield]\nspec = \"G(within_limit) & F(stopped)\""),
         "shield.spec",
         "safety fragment",
     );
-    let err = parse(&learned(
+    let err = parse(&with_hyper(
         "[shield]\nspec = \"G(within_limit) & F(stopped)\"",
     ))
     .unwrap_err();
@@ -607,7 +607,7 @@ fn a_bad_shield_spec_is_a_validation_error_with_its_position() {
 
 #[test]
 fn overrides_reach_only_the_cells_that_read_them() {
-    let plan = parse(&learned(
+    let plan = parse(&with_hyper(
         "[sac]\nactor_lr = 3e-5\n[shield]\nspec = \"G(within_limit) & G(above_floor | stopped)\"",
     ))
     .unwrap();

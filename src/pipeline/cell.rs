@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::hyper::CellHyper;
 use super::experiments::ExperimentParams;
+use super::hyper::CellHyper;
 use super::spec::{hex, Algo, Experiment, Variant};
 use super::PipelineError;
 use crate::env::EnvConfig;

@@ -569,7 +569,8 @@ impl CellRunner for DeployedRunner {
         };
         let variant = ssa_variant(ctx.config.variant)?;
         let actor = trained_actor(ctx, self.algo, &source)?;
-        let mut agent = LearnedRunner { algo: self.algo }.agent(&ctx.config.hyper, actor.agent_seed)?;
+        let mut agent =
+            LearnedRunner { algo: self.algo }.agent(&ctx.config.hyper, actor.agent_seed)?;
         agent
             .restore(&actor.checkpoint)
             .map_err(RunnerError::Failed)?;

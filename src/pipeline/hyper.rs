@@ -470,6 +470,8 @@ pub struct SsaSettings {
     pub epsilon_hat: f64,
     /// Trajectories D-hat must hold before mu-hat can be deployed.
     pub deploy_min_trajectories: i64,
+    /// Gradient steps of mu-hat on each sampled B-hat (Algorithm 2's "many updates").
+    pub bc_updates: i64,
     /// Also store a rejected action as a terminal transition (`shield` and `ssa` variants).
     pub store_rejected: bool,
 }
@@ -496,6 +498,7 @@ impl Default for SsaSettings {
             bc_batch_trajectories: i64::from(im.batch_trajectories),
             epsilon_hat: im.epsilon_hat,
             deploy_min_trajectories: i64::from(im.deploy_min_trajectories),
+            bc_updates: i64::from(im.updates),
             store_rejected: s.store_rejected,
         }
     }
@@ -549,6 +552,7 @@ impl SsaSettings {
                 self.deploy_min_trajectories,
                 1,
             )?,
+            updates: count("ssa.bc_updates", self.bc_updates, 1)?,
         };
         let imitation = ImitationConfig::new(&imitation).map_err(|e| {
             let crate::imitation::ImitationError::Config { key, problem: p } = e;
@@ -557,6 +561,7 @@ impl SsaSettings {
                 "batch_trajectories" => "ssa.bc_batch_trajectories",
                 "deploy_min_trajectories" => "ssa.deploy_min_trajectories",
                 "lr_factor" => "ssa.actor_lr_factor",
+                "updates" => "ssa.bc_updates",
                 _ => "ssa.epsilon_hat",
             };
             problem(key, format!("{p} (best_trajectories is N-hat)"))

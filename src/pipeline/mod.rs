@@ -5,8 +5,8 @@
 //! (`results/<pipeline>/experiment=.../algo=.../variant=.../section=.../seed=.../`).
 
 pub mod cell;
-pub mod hyper;
 pub mod experiments;
+pub mod hyper;
 pub mod run;
 pub mod runner;
 pub mod spec;

@@ -287,7 +287,11 @@ pub(crate) struct Trained {
 }
 
 impl LearnedRunner {
-    pub(crate) fn agent(&self, hyper: &CellHyper, seed: u64) -> Result<Box<dyn Agent>, RunnerError> {
+    pub(crate) fn agent(
+        &self,
+        hyper: &CellHyper,
+        seed: u64,
+    ) -> Result<Box<dyn Agent>, RunnerError> {
         let agent: Box<dyn Agent> = match self.algo {
             Algo::Ddpg => {
                 Box::new(Ddpg::new(hyper.ddpg_config(), 3, seed).map_err(RunnerError::Failed)?)

@@ -55,11 +55,11 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::cell::{Cell, CellConfig};
+use super::experiments::{self, RawKinds, RawRobustness, RawTransfer};
 use super::hyper::{
     DdpgSettings, HyperPlan, HyperSettings, SacSettings, ShieldSettings, SsaSettings,
     TrainingSettings,
 };
-use super::experiments::{self, RawKinds, RawRobustness, RawTransfer};
 use super::runner::runner_for;
 use super::PipelineError;
 use crate::env::{EnvConfig, TrainEnv};

@@ -17,9 +17,12 @@ use std::cell::RefCell;
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 
-use super::{execute, EpisodeResult, Loop, SsaConfig, SsaError, Variant};
+use super::{
+    execute, execution_search, DeployedPolicy, DeployedProposer, EpisodeResult, Loop, SsaConfig,
+    SsaError, Variant,
+};
 use crate::agents::Agent;
-use crate::nn::Mlp;
+use crate::nn::{Mlp, MlpCache};
 use crate::shield::Shield;
 use crate::training::ObsNormalizer;
 
@@ -86,25 +89,33 @@ pub fn execute_policy(
         env,
         shield,
         variant,
-        config,
         norm: ObsNormalizer::new(env),
         rng,
     };
-    let policy = |agent: &dyn Agent, obs: &[f32]| -> f32 {
+    // The tree looks ahead with the trained deterministic policy, as in the training run's own
+    // execution episodes (also for the noise test, whose actions are not the policy's).
+    let mut deployed = DeployedProposer {
+        policy: match actions {
+            Actions::Trained { mu_hat: Some(m) } => DeployedPolicy::MuHat(m),
+            _ => DeployedPolicy::Actor(&*agent),
+        },
+        norm: lp.norm,
+        cache: MlpCache::new(),
+    };
+    let tree = execution_search(&config.search);
+    let proposal = |d: &DeployedProposer, obs: &[f32]| -> f32 {
         let a = match actions {
-            Actions::Trained { mu_hat: Some(m) } => m.forward_one(obs, &mut Vec::new())[0],
-            Actions::Trained { mu_hat: None } => agent.greedy(obs),
-            Actions::Constant(c) => c as f32,
+            Actions::Trained { .. } => f64::from(d.act(obs)),
+            Actions::Constant(c) => c,
         };
-        let a = f64::from(a).clamp(-1.0, 1.0);
-        disturbance.apply(a, &mut noise.borrow_mut()) as f32
+        disturbance.apply(a.clamp(-1.0, 1.0), &mut noise.borrow_mut()) as f32
     };
     let mut out = Vec::with_capacity(episodes as usize);
     for episode in 0..episodes {
         if stop() {
             return Err(SsaError::Interrupted);
         }
-        out.push(execute(&mut lp, agent, episode, &policy)?);
+        out.push(execute(&mut lp, &mut deployed, &tree, episode, &proposal)?);
     }
     Ok(out)
 }
