@@ -266,7 +266,6 @@ pub fn fma_peak_gflops() -> Option<f64> {
 /// `iters` rounds of 16 independent 16-lane FMA chains (enough to cover two FMA ports' latency).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-#[allow(clippy::incompatible_msrv)] // AVX-512 intrinsics: Rust >= 1.89 (see nn::gemm)
 unsafe fn fma_chains_avx512(iters: u64) -> f32 {
     use std::arch::x86_64::*;
     let (x, y) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
@@ -282,7 +281,6 @@ unsafe fn fma_chains_avx512(iters: u64) -> f32 {
 /// [`fma_chains_avx512`] with 8-lane AVX2 vectors.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::incompatible_msrv)] // AVX-512 intrinsics: Rust >= 1.89 (see nn::gemm)
 unsafe fn fma_chains_avx2(iters: u64) -> f32 {
     use std::arch::x86_64::*;
     let (x, y) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));

@@ -463,7 +463,7 @@ pub fn run(
         }
         agent.reset_episode();
         let record =
-            config.record_training_every > 0 && episode % config.record_training_every == 0;
+            config.record_training_every > 0 && episode.is_multiple_of(config.record_training_every);
         let mut result = EpisodeResult::new(true, episode);
         let mut trajectory = Trajectory::new(3, u64::from(episode));
         let mut s = shield.initial_state();
@@ -525,7 +525,7 @@ pub fn run(
             s = checked.next;
             total_steps += 1;
             let t = &config.training;
-            if total_steps > t.warmup_steps && total_steps % t.update_every == 0 {
+            if total_steps > t.warmup_steps && total_steps.is_multiple_of(t.update_every) {
                 agent.update();
                 if variant == Variant::Ssa {
                     bc_update(&mut mu_hat, &d_hat, &config.imitation, actor_lr, lp.rng);

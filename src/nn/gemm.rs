@@ -11,9 +11,7 @@
 //! Every path sums in a fixed order that depends only on the shapes, so results are bit-identical
 //! from run to run and independent of other threads.
 
-// The AVX-512 intrinsics are stable since Rust 1.89, above the crate's declared MSRV (1.85): the lead
-// should raise `rust-version` when merging (doing it here turns on newer lints in other modules).
-#![allow(clippy::incompatible_msrv)]
+// The AVX-512 intrinsics are stable since Rust 1.89: the crate's `rust-version`.
 
 use std::cell::RefCell;
 
