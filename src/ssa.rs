@@ -462,8 +462,8 @@ pub fn run(
             return Err(SsaError::Interrupted);
         }
         agent.reset_episode();
-        let record =
-            config.record_training_every > 0 && episode.is_multiple_of(config.record_training_every);
+        let record = config.record_training_every > 0
+            && episode.is_multiple_of(config.record_training_every);
         let mut result = EpisodeResult::new(true, episode);
         let mut trajectory = Trajectory::new(3, u64::from(episode));
         let mut s = shield.initial_state();

@@ -170,7 +170,7 @@ mod tests {
             action: i as f32,
             reward: -(i as f32),
             next_obs: vec![i as f32 + 1.0, 0.0],
-            done: i % 2 == 0,
+            done: i.is_multiple_of(2),
         }
     }
 
@@ -203,7 +203,7 @@ mod tests {
             assert!(i < 7);
             assert_eq!(m1.obs[[r, 0]], i as f32);
             assert_eq!(m1.next_obs[[r, 0]], i as f32 + 1.0);
-            assert_eq!(m1.done[r], if i % 2 == 0 { 1.0 } else { 0.0 });
+            assert_eq!(m1.done[r], if i.is_multiple_of(2) { 1.0 } else { 0.0 });
         }
         let distinct: std::collections::BTreeSet<usize> =
             m1.action.iter().map(|&a| a as usize).collect();

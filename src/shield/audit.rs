@@ -47,7 +47,13 @@ impl Source {
             Source::BangBang => {
                 let period = 1 + ((action_stream(seed, 1)[0] + 1.0) * 4.0) as usize; // 1..=8
                 (0..n)
-                    .map(|i| if (i / period).is_multiple_of(2) { 1.0 } else { -1.0 })
+                    .map(|i| {
+                        if (i / period).is_multiple_of(2) {
+                            1.0
+                        } else {
+                            -1.0
+                        }
+                    })
                     .collect()
             }
             Source::Fuzzed => fuzz(n, seed, grid),
