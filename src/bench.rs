@@ -420,9 +420,11 @@ fn tch_nn_measurements(device: tch::Device, label: &str) -> Vec<Measurement> {
         .expect("paper defaults");
     fill_replay(&mut ddpg, 10_000);
     let mut out = update_measurements(
-        &format!("{label} ddpg update (batch 256, 4x256)"),
+        &format!("{label} ddpg update"),
+        "batch 256, 4x256",
         &mut ddpg,
         ddpg_update_flops(OBS_DIM, &hidden, 256),
+        fma_peak_gflops(),
     );
     let obs = [0.3_f32, 0.5, 0.2];
     out.push(in_us(measure_ns(
