@@ -68,6 +68,11 @@ pub struct AgentProposer<'a> {
     pub cache: MlpCache,
 }
 
+/// The normalised observations of a tree level's states, one row each (one batched forward).
+fn observations(norm: &ObsNormalizer, states: &[EnvState]) -> Array2<f32> {
+    Array2::from_shape_fn((states.len(), 3), |(i, j)| norm.observe(&states[i])[j])
+}
+
 impl Proposer for AgentProposer<'_> {
     fn propose<R: rand_core::Rng + ?Sized>(
         &mut self,
@@ -76,8 +81,7 @@ impl Proposer for AgentProposer<'_> {
         _rng: &mut R,
         out: &mut Vec<f64>,
     ) {
-        let obs =
-            Array2::from_shape_fn((states.len(), 3), |(i, j)| self.norm.observe(&states[i])[j]);
+        let obs = observations(&self.norm, states);
         let actions = self
             .agent
             .sample_actions_batch(obs.view(), width, &mut self.cache);
@@ -127,8 +131,7 @@ impl Proposer for DeployedProposer<'_> {
         _rng: &mut R,
         out: &mut Vec<f64>,
     ) {
-        let obs =
-            Array2::from_shape_fn((states.len(), 3), |(i, j)| self.norm.observe(&states[i])[j]);
+        let obs = observations(&self.norm, states);
         let actions = match self.policy {
             DeployedPolicy::Actor(agent) => agent.greedy_batch(obs.view(), &mut self.cache),
             DeployedPolicy::MuHat(mu) => {
@@ -370,7 +373,18 @@ struct Loop<'a> {
     rng: &'a mut ChaCha8Rng,
 }
 
-impl Loop<'_> {
+impl<'a> Loop<'a> {
+    fn new(shield: &'a Shield, variant: Variant, rng: &'a mut ChaCha8Rng) -> Loop<'a> {
+        let env = shield.env();
+        Loop {
+            env,
+            shield,
+            variant,
+            norm: ObsNormalizer::new(env),
+            rng,
+        }
+    }
+
     /// `drl`: the proposal; `shield`: `lambda_S`; `ssa`: the tree's argmax over `A'` when the
     /// shield rejects the proposal, looking ahead with `proposer` (training: the exploring
     /// agent; execution: the deployed policy) under `tree`.
@@ -447,13 +461,7 @@ pub fn run(
     let actor_lr = agent.actor_lr();
     let mut mu_hat = MlpActor::new(3, &config.imitation_hidden, actor_lr, rng);
     let mut d_hat = BestTrajectories::new(&config.imitation);
-    let mut lp = Loop {
-        env,
-        shield,
-        variant,
-        norm: ObsNormalizer::new(env),
-        rng,
-    };
+    let mut lp = Loop::new(shield, variant, rng);
     let start = Instant::now();
     let mut training = Vec::with_capacity(config.training.episodes as usize);
     let mut total_steps = 0u64;

@@ -24,7 +24,6 @@ use super::{
 use crate::agents::Agent;
 use crate::nn::{Mlp, MlpCache};
 use crate::shield::Shield;
-use crate::training::ObsNormalizer;
 
 /// What proposes the actions.
 #[derive(Debug, Clone, Copy)]
@@ -84,14 +83,7 @@ pub fn execute_policy(
     stop: &dyn Fn() -> bool,
 ) -> Result<Vec<EpisodeResult>, SsaError> {
     let noise = RefCell::new(ChaCha8Rng::seed_from_u64(rng.next_u64()));
-    let env = shield.env();
-    let mut lp = Loop {
-        env,
-        shield,
-        variant,
-        norm: ObsNormalizer::new(env),
-        rng,
-    };
+    let mut lp = Loop::new(shield, variant, rng);
     // The tree looks ahead with the trained deterministic policy, as in the training run's own
     // execution episodes (also for the noise test, whose actions are not the policy's).
     let mut deployed = DeployedProposer {
