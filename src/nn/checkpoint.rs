@@ -12,10 +12,10 @@
 //! Agents add metadata such as `format`, `algorithm` and hyperparameters. Loading checks every
 //! shape against the network it restores into.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 
-use safetensors::tensor::{Dtype, TensorView};
+use safetensors::tensor::Dtype;
 use safetensors::SafeTensors;
 
 use super::{Adam, Mlp, NnError};
@@ -113,32 +113,47 @@ impl TensorStore {
         Ok(())
     }
 
+    /// The safetensors bytes, written here rather than by `safetensors::serialize`, whose
+    /// metadata is a `HashMap` serialized in random order: with names, metadata keys and tensors in
+    /// sorted order, equal stores give equal bytes (checkpoints are bit-identical run to run).
     pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
-        let bytes: Vec<(&String, &Vec<usize>, Vec<u8>)> = self
-            .tensors
-            .iter()
-            .map(|(name, (shape, data))| {
-                (
-                    name,
-                    shape,
-                    data.iter().flat_map(|x| x.to_le_bytes()).collect(),
-                )
-            })
-            .collect();
-        let views = bytes
-            .iter()
-            .map(|(name, shape, b)| {
-                TensorView::new(Dtype::F32, shape.to_vec(), b)
-                    .map(|v| (name.as_str(), v))
-                    .map_err(|e| format!("tensor `{name}`: {e}"))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let meta: HashMap<String, String> = self
-            .metadata
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
+        let json = |s: &str| serde_json::to_string(s).expect("a string serializes");
+        let mut entries = Vec::with_capacity(self.tensors.len() + 1);
+        if !self.metadata.is_empty() {
+            let meta: Vec<String> = self
+                .metadata
+                .iter()
+                .map(|(k, v)| format!("{}:{}", json(k), json(v)))
+                .collect();
+            entries.push(format!("\"__metadata__\":{{{}}}", meta.join(",")));
+        }
+        let mut offset = 0usize;
+        for (name, (shape, data)) in &self.tensors {
+            if shape.iter().product::<usize>() != data.len() {
+                return Err(format!(
+                    "tensor `{name}`: shape {shape:?} does not hold {} values",
+                    data.len()
+                ));
+            }
+            let end = offset + 4 * data.len();
+            let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
+            entries.push(format!(
+                "{}:{{\"dtype\":\"F32\",\"shape\":[{}],\"data_offsets\":[{offset},{end}]}}",
+                json(name),
+                dims.join(",")
+            ));
+            offset = end;
+        }
+        let mut header = format!("{{{}}}", entries.join(",")).into_bytes();
+        // The format pads the header with spaces so the data starts 8-byte aligned.
+        header.resize(header.len().next_multiple_of(8), b' ');
+        let mut bytes = Vec::with_capacity(8 + header.len() + offset);
+        bytes.extend_from_slice(&(header.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&header);
+        for (_, data) in self.tensors.values() {
+            bytes.extend(data.iter().flat_map(|x| x.to_le_bytes()));
+        }
+        Ok(bytes)
     }
 
     pub fn from_bytes(buffer: &[u8]) -> Result<TensorStore, String> {
@@ -225,6 +240,27 @@ mod tests {
         back.load_adam("actor", &mut adam2).unwrap();
         assert_eq!(net2, net);
         assert_eq!(adam2, adam);
+    }
+
+    #[test]
+    fn equal_stores_give_equal_bytes_with_sorted_header() {
+        let build = |order: &[usize]| {
+            let mut store = TensorStore::new();
+            for &i in order {
+                store.put(format!("t{i}"), vec![2], &[i as f32, -0.5]);
+                store.metadata.insert(format!("key{i}"), format!("v\"{i}"));
+            }
+            store
+        };
+        let (a, b) = (build(&[0, 1, 2, 3]), build(&[3, 1, 0, 2]));
+        let bytes = a.to_bytes().unwrap();
+        assert_eq!(bytes, b.to_bytes().unwrap());
+        let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        assert_eq!(header_len % 8, 0, "data starts 8-byte aligned");
+        let header = std::str::from_utf8(&bytes[8..8 + header_len]).unwrap();
+        let pos = |s: &str| header.find(s).unwrap();
+        assert!(pos("\"key0\"") < pos("\"key3\"") && pos("\"t0\"") < pos("\"t3\""));
+        assert_eq!(TensorStore::from_bytes(&bytes).unwrap(), a);
     }
 
     #[test]

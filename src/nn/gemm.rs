@@ -537,10 +537,35 @@ mod tests {
             (30, 50, 2),
             (3, 70, 40),
             (40, 1, 37),
+            (5, 0, 7),
+            (13, 129, 40),
+            (29, 300, 45),
         ] {
             for ta in [false, true] {
                 for tb in [false, true] {
                     check(m, k, n, ta, tb);
+                }
+            }
+        }
+    }
+
+    /// The register-tiled path sums every entry as one FMA chain over `k` in order, whatever the
+    /// tiling and the passes over `k`: exactly `fold(0, |s, kk| a[i,kk].mul_add(b[kk,j], s))`.
+    #[test]
+    fn tiled_products_are_one_fma_chain_per_entry() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            for &(m, k, n) in &[(13, 129, 40), (29, 300, 45), (256, 256, 256)] {
+                // A as it is (packed) and as a transposed view (read in place).
+                let (a_t, b) = (matrix(k, m, 5), matrix(k, n, 6));
+                let a_owned = a_t.t().to_owned();
+                for a in [a_owned.view(), a_t.t()] {
+                    let mut c = Array2::zeros((m, n));
+                    gemm(a, b.view(), &mut c.view_mut(), Epilogue::default());
+                    for ((i, j), &got) in c.indexed_iter() {
+                        let chain = (0..k).fold(0f32, |s, kk| a[[i, kk]].mul_add(b[[kk, j]], s));
+                        assert_eq!(got.to_bits(), chain.to_bits(), "{m}x{k}x{n} [{i},{j}]");
+                    }
                 }
             }
         }

@@ -397,10 +397,75 @@ unsafe fn vec_mat_acc_avx2(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) 
     vec_mat_acc_generic(x, w, outputs, y);
 }
 
+/// AVX-512 `y += x W`: up to 256 outputs at a time held in 16 accumulators over all of `x`, so
+/// `y` is read and written once per block instead of once per input; inputs that are exactly zero
+/// (ReLU outputs, about half of a hidden layer) are skipped, which changes nothing for finite
+/// weights. Each output is one FMA chain over the inputs in order (deterministic).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn vec_mat_acc_avx512(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
-    vec_mat_acc_generic(x, w, outputs, y);
+    assert!(
+        w.len() >= x.len() * outputs && y.len() >= outputs,
+        "vec_mat_acc shapes"
+    );
+    const FULL: usize = 16;
+    let mut j0 = 0;
+    while outputs - j0 >= 16 * FULL {
+        vec_mat_block::<FULL>(x, w, outputs, j0, y, 0xFFFF);
+        j0 += 16 * FULL;
+    }
+    let rest = outputs - j0;
+    if rest == 0 {
+        return;
+    }
+    let last = match rest % 16 {
+        0 => 0xFFFF,
+        r => ((1u32 << r) - 1) as u16,
+    };
+    macro_rules! dispatch {
+        ($($v:literal)*) => {
+            match rest.div_ceil(16) {
+                $($v => vec_mat_block::<$v>(x, w, outputs, j0, y, last),)*
+                _ => unreachable!("fewer than 256 outputs remain"),
+            }
+        };
+    }
+    dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
+}
+
+/// Outputs `j0 .. j0 + 16 V` (the last vector masked by `last`) of `y += x W`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn vec_mat_block<const V: usize>(
+    x: &[f32],
+    w: &[f32],
+    outputs: usize,
+    j0: usize,
+    y: &mut [f32],
+    last: u16,
+) {
+    use std::arch::x86_64::*;
+    let mask = |v: usize| if v == V - 1 { last } else { 0xFFFF };
+    let out = y.as_mut_ptr().add(j0);
+    let mut acc = [_mm512_setzero_ps(); V];
+    for (v, acc) in acc.iter_mut().enumerate() {
+        *acc = _mm512_maskz_loadu_ps(mask(v), out.add(16 * v));
+    }
+    for (i, &xi) in x.iter().enumerate() {
+        if xi == 0.0 {
+            continue;
+        }
+        let xv = _mm512_set1_ps(xi);
+        let row = w.as_ptr().add(i * outputs + j0);
+        for (v, acc) in acc.iter_mut().enumerate() {
+            let wv = _mm512_maskz_loadu_ps(mask(v), row.add(16 * v));
+            *acc = _mm512_fmadd_ps(xv, wv, *acc);
+        }
+    }
+    for (v, acc) in acc.iter().enumerate() {
+        _mm512_mask_storeu_ps(out.add(16 * v), mask(v), *acc);
+    }
 }
 
 #[inline(always)]
@@ -525,6 +590,22 @@ mod tests {
             let one = a.forward_one(x.row(r).as_slice().unwrap(), &mut scratch);
             for c in 0..2 {
                 assert!((one[c] - y[[r, c]]).abs() < 1e-5);
+            }
+        }
+    }
+
+    /// Widths above one 256-output block and with masked tails, ReLU zeros skipped on the way.
+    #[test]
+    fn batch_one_agrees_with_batched_for_wide_and_ragged_layers() {
+        let a = net(Activation::Tanh, vec![300, 17, 256], 4);
+        let x = batch(6, 3, 2);
+        let mut cache = MlpCache::new();
+        let y = a.forward(x.view(), &mut cache).to_owned();
+        let mut scratch = Vec::new();
+        for r in 0..6 {
+            let one = a.forward_one(x.row(r).as_slice().unwrap(), &mut scratch);
+            for c in 0..2 {
+                assert!((one[c] - y[[r, c]]).abs() < 1e-5, "{r},{c}");
             }
         }
     }
