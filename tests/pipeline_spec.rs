@@ -506,6 +506,11 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         ),
         ("[training]\nt_up = 0", "training.t_up", "at least 1"),
         (
+            "[training]\nbackend = \"jax\"",
+            "training.backend",
+            "unknown backend `jax` (one of: ndarray, tch-cpu, tch-cuda)",
+        ),
+        (
             "[training]\nwarmup_steps = -5",
             "training.warmup_steps",
             "negative",
@@ -657,6 +662,30 @@ fn the_quick_pipelines_cells_only_gain_hyperparameter_sections() {
         assert_eq!(c.ddpg_config(), ssa_drl::agents::DdpgConfig::default());
         assert_eq!(c.shield_config(), ssa_drl::shield::ShieldConfig::default());
         assert!(c.partitions().is_empty());
+    }
+}
+
+/// `training.backend`: the default leaves cell keys as they were; a libtorch backend needs the
+/// `tch` feature, and where it is built, gives the cells new keys.
+#[test]
+fn the_backend_is_validated_and_only_a_non_default_one_changes_cell_keys() {
+    let keys = |extra: &str| -> Vec<String> {
+        let plan = parse(&with_hyper(extra)).unwrap();
+        plan.cells.iter().map(|c| c.config_toml.clone()).collect()
+    };
+    assert_eq!(keys(""), keys("[training]\nbackend = \"ndarray\""));
+    let tch = "[training]\nbackend = \"tch-cpu\"";
+    #[cfg(not(feature = "tch"))]
+    rejects(
+        &with_hyper(tch),
+        "training.backend",
+        "`tch-cpu` needs a build with the cargo feature `tch`",
+    );
+    #[cfg(feature = "tch")]
+    {
+        let (default, on_tch) = (keys(""), keys(tch));
+        assert!(default.iter().zip(&on_tch).all(|(a, b)| a != b));
+        assert!(on_tch.iter().all(|t| t.contains("backend = \"tch-cpu\"")));
     }
 }
 

@@ -24,10 +24,60 @@ pub use replay::{Experience, Minibatch, ReplayBuffer};
 pub use sac::{Sac, SacConfig, SacGradients, Temperature};
 
 use crate::nn::checkpoint::TensorStore;
-use crate::nn::{Activation, MlpCache, MlpSpec};
+use crate::nn::{Activation, Backend, MlpCache, MlpSpec};
 
 /// The paper's hidden layers: four fully connected layers of 256.
 pub const PAPER_HIDDEN: [usize; 4] = [256; 4];
+
+/// A fresh DDPG agent on `backend`, initialised from `seed` (the same weights on every backend).
+pub fn ddpg_on(
+    config: DdpgConfig,
+    obs_dim: usize,
+    seed: u64,
+    backend: Backend,
+) -> Result<Box<dyn Agent>, String> {
+    Ok(match backend {
+        Backend::Ndarray => Box::new(Ddpg::new(config, obs_dim, seed)?),
+        #[cfg(feature = "tch")]
+        Backend::TchCpu | Backend::TchCuda => Box::new(Ddpg::<crate::nn::TchMlp>::on_device(
+            config,
+            obs_dim,
+            seed,
+            &tch_device(backend),
+        )?),
+        #[cfg(not(feature = "tch"))]
+        other => return Err(format!("backend `{}` is not in this build", other.as_str())),
+    })
+}
+
+/// A fresh SAC agent on `backend`, initialised from `seed` (the same weights on every backend).
+pub fn sac_on(
+    config: SacConfig,
+    obs_dim: usize,
+    seed: u64,
+    backend: Backend,
+) -> Result<Box<dyn Agent>, String> {
+    Ok(match backend {
+        Backend::Ndarray => Box::new(Sac::new(config, obs_dim, seed)?),
+        #[cfg(feature = "tch")]
+        Backend::TchCpu | Backend::TchCuda => Box::new(Sac::<crate::nn::TchMlp>::on_device(
+            config,
+            obs_dim,
+            seed,
+            &tch_device(backend),
+        )?),
+        #[cfg(not(feature = "tch"))]
+        other => return Err(format!("backend `{}` is not in this build", other.as_str())),
+    })
+}
+
+#[cfg(feature = "tch")]
+fn tch_device(backend: Backend) -> tch::Device {
+    match backend {
+        Backend::TchCuda => tch::Device::Cuda(0),
+        _ => tch::Device::Cpu,
+    }
+}
 
 /// Losses and temperature of one update, for logs.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

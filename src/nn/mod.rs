@@ -28,7 +28,7 @@ pub mod tch_backend;
 
 pub use adam::{soft_update, Adam, AdamConfig};
 pub use mlp::{Activation, Dense, Mlp, MlpCache, MlpGrads, MlpSpec};
-pub use network::Network;
+pub use network::{Backend, Network};
 #[cfg(feature = "tch")]
 pub use tch_backend::{TchAdam, TchCache, TchGrads, TchMlp};
 

@@ -172,3 +172,62 @@ impl Network for Mlp {
         soft_update(self, online, tau);
     }
 }
+
+/// Which [`Network`] implementation trains an agent: a pipeline's `training.backend`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// [`Mlp`]: pure Rust on ndarray, always built.
+    #[default]
+    Ndarray,
+    /// `tch_backend::TchMlp` on libtorch's CPU, one thread per worker (cargo feature `tch`).
+    TchCpu,
+    /// `tch_backend::TchMlp` on the first CUDA device (cargo feature `tch`, a CUDA libtorch).
+    TchCuda,
+}
+
+impl Backend {
+    pub const NAMES: [&'static str; 3] = ["ndarray", "tch-cpu", "tch-cuda"];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Ndarray => "ndarray",
+            Backend::TchCpu => "tch-cpu",
+            Backend::TchCuda => "tch-cuda",
+        }
+    }
+
+    /// The backend named `name`, if this build and machine can run it (else why not).
+    pub fn parse(name: &str) -> Result<Backend, String> {
+        let backend = match name {
+            "ndarray" => Backend::Ndarray,
+            "tch-cpu" => Backend::TchCpu,
+            "tch-cuda" => Backend::TchCuda,
+            other => {
+                return Err(format!(
+                    "unknown backend `{other}` (one of: {})",
+                    Backend::NAMES.join(", ")
+                ))
+            }
+        };
+        backend.available().map(|()| backend)
+    }
+
+    fn available(self) -> Result<(), String> {
+        if self == Backend::Ndarray {
+            return Ok(());
+        }
+        #[cfg(feature = "tch")]
+        {
+            if self == Backend::TchCuda && !tch::Cuda::is_available() {
+                return Err("`tch-cuda`: libtorch finds no CUDA device on this machine".into());
+            }
+            Ok(())
+        }
+        #[cfg(not(feature = "tch"))]
+        Err(format!(
+            "`{}` needs a build with the cargo feature `tch` (see README: libtorch backend); \
+             this build has only `ndarray`",
+            self.as_str()
+        ))
+    }
+}

@@ -39,6 +39,7 @@ use crate::agents::{DdpgConfig, NoiseConfig, SacConfig, Temperature};
 use crate::env::{EnvConfig, EnvError, TrainEnv};
 use crate::imitation::{ImitationConfig, ImitationSettings};
 use crate::line::Line;
+use crate::nn::Backend;
 use crate::search::{DepthRule, SearchConfig, SearchSettings};
 use crate::shield::{Monitor, Replacement, Shield, ShieldConfig, Spec};
 use crate::ssa::SsaConfig;
@@ -391,6 +392,15 @@ pub struct TrainingSettings {
     pub overspeed_penalty: f64,
     /// Keep the per-step records of every this-many-th training episode (0: none).
     pub record_every: i64,
+    /// The network backend: `ndarray` (default, always built), `tch-cpu` or `tch-cuda` (cargo
+    /// feature `tch`). Written into the canonical TOML only when not the default, so choosing it
+    /// gives new cell keys and leaves the default ones as they were.
+    #[serde(skip_serializing_if = "is_default_backend")]
+    pub backend: String,
+}
+
+fn is_default_backend(name: &String) -> bool {
+    name == Backend::Ndarray.as_str()
 }
 
 impl Default for TrainingSettings {
@@ -407,6 +417,7 @@ impl Default for TrainingSettings {
             replay_capacity: a.replay_capacity as i64,
             overspeed_penalty: s.overspeed_penalty,
             record_every: i64::from(s.record_training_every),
+            backend: Backend::Ndarray.as_str().to_string(),
         }
     }
 }
@@ -422,6 +433,7 @@ struct TrainingParams {
     replay_capacity: usize,
     overspeed_penalty: f64,
     record_every: u32,
+    backend: Backend,
 }
 
 impl TrainingSettings {
@@ -441,6 +453,7 @@ impl TrainingSettings {
             replay_capacity: count("training.replay_capacity", self.replay_capacity, 1)? as usize,
             overspeed_penalty: non_negative("training.overspeed_penalty", self.overspeed_penalty)?,
             record_every: count("training.record_every", self.record_every, 0)?,
+            backend: Backend::parse(&self.backend).map_err(|e| problem("training.backend", e))?,
         })
     }
 }
@@ -641,6 +654,11 @@ impl CellHyper {
             .unwrap_or_default()
             .resolve()
             .expect(VALIDATED)
+    }
+
+    /// The network backend the cell's agent trains on.
+    pub fn backend(&self) -> Backend {
+        self.training_params().backend
     }
 
     pub fn shield_config(&self) -> ShieldConfig {

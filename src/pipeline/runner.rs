@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use super::cell::CellConfig;
 use super::hyper::CellHyper;
 use super::spec::{Algo, Variant};
-use crate::agents::{Agent, Ddpg, Sac};
+use crate::agents::Agent;
 use crate::env::{EnvError, TrainEnv};
 use crate::episode::{run_episode, EpisodeSummary, Transition};
 use crate::line::Section;
@@ -292,13 +292,12 @@ impl LearnedRunner {
         hyper: &CellHyper,
         seed: u64,
     ) -> Result<Box<dyn Agent>, RunnerError> {
-        let agent: Box<dyn Agent> = match self.algo {
-            Algo::Ddpg => {
-                Box::new(Ddpg::new(hyper.ddpg_config(), 3, seed).map_err(RunnerError::Failed)?)
-            }
-            _ => Box::new(Sac::new(hyper.sac_config(), 3, seed).map_err(RunnerError::Failed)?),
-        };
-        Ok(agent)
+        let backend = hyper.backend();
+        match self.algo {
+            Algo::Ddpg => crate::agents::ddpg_on(hyper.ddpg_config(), 3, seed, backend),
+            _ => crate::agents::sac_on(hyper.sac_config(), 3, seed, backend),
+        }
+        .map_err(RunnerError::Failed)
     }
 }
 
