@@ -669,9 +669,11 @@ fn the_quick_pipelines_cells_only_gain_hyperparameter_sections() {
 /// `tch` feature, and where it is built, gives the cells new keys.
 #[test]
 fn the_backend_is_validated_and_only_a_non_default_one_changes_cell_keys() {
+    // The learned cells' canonical TOML (fixed policies read no `[training]`).
     let keys = |extra: &str| -> Vec<String> {
         let plan = parse(&with_hyper(extra)).unwrap();
-        plan.cells.iter().map(|c| c.config_toml.clone()).collect()
+        let learned = plan.cells.iter().filter(|c| c.config.algo.learns());
+        learned.map(|c| c.config_toml.clone()).collect()
     };
     assert_eq!(keys(""), keys("[training]\nbackend = \"ndarray\""));
     let tch = "[training]\nbackend = \"tch-cpu\"";
@@ -684,6 +686,7 @@ fn the_backend_is_validated_and_only_a_non_default_one_changes_cell_keys() {
     #[cfg(feature = "tch")]
     {
         let (default, on_tch) = (keys(""), keys(tch));
+        assert!(!default.is_empty() && default.len() == on_tch.len());
         assert!(default.iter().zip(&on_tch).all(|(a, b)| a != b));
         assert!(on_tch.iter().all(|t| t.contains("backend = \"tch-cpu\"")));
     }
