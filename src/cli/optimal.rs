@@ -9,7 +9,10 @@ use anyhow::Context;
 use rayon::prelude::*;
 use ssa_drl::env::EnvConfig;
 use ssa_drl::line::Section;
-use ssa_drl::optimal::{OptimalConfig, OptimalSolution, Solver, TimeLimit, Variant};
+use ssa_drl::optimal::{
+    distance_model_shift, refinement_study, OptimalConfig, OptimalSolution, Refinement,
+    RefinementRow, Solver, TimeLimit, Variant,
+};
 use ssa_drl::results::write_parquet_atomic;
 use ssa_drl::trajectory::trajectory_batch;
 
@@ -46,7 +49,8 @@ pub struct OptimalArgs {
     /// Non-zero action levels per sign (action grid spacing 1 / levels).
     #[arg(long, value_name = "N", default_value_t = OptimalConfig::default().action_levels_per_side)]
     action_levels: u32,
-    /// Grid refinement study instead: dx and speed step halved, at the scheduled time.
+    /// Grid refinement study instead, at the scheduled time: the solver's speed and action steps
+    /// halved, and dx and the speed step halved.
     #[arg(long, conflicts_with_all = ["out", "time"])]
     refinement: bool,
     #[command(flatten)]
@@ -181,7 +185,9 @@ fn write_trajectory(
     Ok(())
 }
 
-/// Base grid against dx and speed step halved, at the scheduled time, both variants.
+/// The grid refinement study at the scheduled time, both variants: the solver's grids (speed and
+/// action step) halved, and the distance and speed step halved, with the environment's own
+/// change under the latter for the base profile's actions.
 fn refinement(
     sections: &[&Section],
     vehicle: &ssa_drl::vehicle::Vehicle,
@@ -191,25 +197,18 @@ fn refinement(
     let rows: Vec<Vec<String>> = sections
         .par_iter()
         .map(|section| -> anyhow::Result<Vec<String>> {
-            let (base, fine) = ssa_drl::optimal::refinement_pair(section, vehicle, config)?;
-            Ok(base
-                .iter()
-                .zip(&fine)
-                .map(|(b, f)| {
-                    format!(
-                        "{} {} T={:.3} s base net={:.4} kWh ({:.3} s) refined net={:.4} kWh ({:.3} s) change={:+.3} % of net, {:+.3} % of traction",
-                        b.section,
-                        b.variant.as_str(),
-                        b.time_limit_s.unwrap_or(f64::NAN),
-                        b.energy_net_kwh(),
-                        b.running_time_s(),
-                        f.energy_net_kwh(),
-                        f.running_time_s(),
-                        100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_net_kwh().abs(),
-                        100.0 * (f.energy_net_kwh() - b.energy_net_kwh()) / b.energy_traction_kwh()
-                    )
-                })
-                .collect())
+            let study = refinement_study(section, vehicle, config)?;
+            let mut lines: Vec<String> = study.iter().map(refinement_line).collect();
+            for row in study.iter().filter(|r| r.refinement == Refinement::Distance) {
+                let (dt_s, dnet_kwh) =
+                    distance_model_shift(section, vehicle, config, &row.base)?;
+                lines.push(format!(
+                    "{} {} distance model shift: the base actions on dx/2, to the last step: {dt_s:+.3} s, net {dnet_kwh:+.4} kWh",
+                    row.base.section,
+                    row.base.variant.as_str(),
+                ));
+            }
+            Ok(lines)
         })
         .collect::<anyhow::Result<_>>()?;
     for row in rows.iter().flatten() {
@@ -221,4 +220,24 @@ fn refinement(
         start.elapsed().as_secs_f64()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+fn refinement_line(row: &RefinementRow) -> String {
+    let (b, f) = (&row.base, &row.refined);
+    format!(
+        "{} {} {} T={:.3} s base net={:.4} kWh traction={:.4} kWh ({:.3} s) refined net={:.4} kWh traction={:.4} kWh ({:.3} s) change={:+.3} % of net, {:+.3} % of traction {}",
+        b.section,
+        b.variant.as_str(),
+        row.refinement.as_str(),
+        b.time_limit_s.unwrap_or(f64::NAN),
+        b.energy_net_kwh(),
+        b.energy_traction_kwh(),
+        b.running_time_s(),
+        f.energy_net_kwh(),
+        f.energy_traction_kwh(),
+        f.running_time_s(),
+        row.percent_of_net(),
+        row.percent_of_traction(),
+        if row.within_one_percent() { "ok" } else { "OVER" }
+    )
 }
