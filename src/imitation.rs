@@ -1,6 +1,6 @@
 //! The additional actor of section III.C: the best-trajectory buffer D-hat (eq. 19), behaviour
 //! cloning of the additional policy mu-hat on whole trajectories from it (eq. 20), and the rule that
-//! deploys mu-hat once it imitates every kept trajectory to within epsilon-hat.
+//! deploys mu-hat once it imitates every kept trajectory closely enough.
 //!
 //! Why: the FIFO replay buffer D holds scattered transitions, and the shield keeps correcting the
 //! actor forever. D-hat keeps the `N-hat` whole episodes with the highest return ("best in, worst
@@ -12,11 +12,29 @@
 //! any structure that shares the actor's input and output. Randomness comes only from the caller's
 //! RNG.
 //!
-//! Choices the paper leaves open, made here: `N-hat` and `epsilon-hat` have no published values
-//! (defaults 20 and 0.01 below, configurable); an episode enters a full D-hat only when its return
-//! is strictly higher than the worst kept one (Algorithm 2 writes `>=`; on a tie the incumbent
-//! stays, so a plateau of equal returns does not churn the buffer); a minibatch holds distinct
-//! trajectories (`|B-hat| <= N-hat`); deployment needs at least `deploy_min_trajectories` kept.
+//! Choices the paper leaves open, made here: `N-hat` has no published value (default 20,
+//! configurable); an episode enters a full D-hat only when its return is strictly higher than the
+//! worst kept one (Algorithm 2 writes `>=`; on a tie the incumbent stays, so a plateau of equal
+//! returns does not churn the buffer); a minibatch holds distinct trajectories
+//! (`|B-hat| <= N-hat`); deployment needs at least `deploy_min_trajectories` kept.
+//!
+//! The deployment threshold. The paper deploys mu-hat when `E|a - mu-hat(s)|^2 < epsilon-hat` on
+//! every kept trajectory and gives no value for `epsilon-hat`. The BC targets `a` are the executed
+//! actions (eq. 20, kept here), and they carry the exploration that produced them (DDPG: OU noise,
+//! SAC: policy samples), so no deterministic policy can bring that error to zero: each trajectory
+//! has a noise floor, `E|a - a~|^2` with `a~` the noise-free action of the policy that drove it
+//! ([`Trajectory::noise_free`]). Measured at the evidence budget (`pipelines/evidence.toml`, up-4
+//! and down-4, 100 episodes) the floors reach 0.03-0.13 (DDPG) and 0.15-0.22 (SAC's early,
+//! wide samples), and the kept trajectories come from actors of different training stages, so
+//! mu-hat's errors stay at 0.06-0.34: an absolute `epsilon-hat` of 0.01 never deploys it, and any
+//! absolute value would be a guess tied to one agent's noise. The default rule
+//! ([`DeployRule::BeatsActor`]) therefore measures the threshold on the same noisy targets: mu-hat
+//! is deployed when, on every kept trajectory, it imitates the executed actions more closely than
+//! the actor's own deterministic action does, i.e. `epsilon-hat` per trajectory is the error of
+//! the policy mu-hat would replace, which contains the same noise floor. Both candidates run
+//! behind the shield (and tree) at execution, so the rule chooses which safe policy needs the
+//! shield less, not whether execution is safe. The paper's absolute rule is
+//! [`DeployRule::EpsilonHat`].
 
 use serde::Deserialize;
 
@@ -33,12 +51,15 @@ pub trait ImitationActor {
 }
 
 /// One finished episode as D-hat keeps it: `tr = [s_t, a_t, r_t]` (eq. 19), observations as the
-/// actor sees them, the executed (shielded) actions, and the rewards.
+/// actor sees them, the executed (shielded) actions, and the rewards; beside them the noise-free
+/// action of each step, which only measures the trajectory's exploration noise floor
+/// ([`noise_floors`]) and is never a BC target.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
     obs_dim: usize,
     obs: Vec<f32>,
     actions: Vec<f32>,
+    noise_free: Vec<f32>,
     rewards: Vec<f64>,
     return_: f64,
     /// The training episode it came from (for logs and plots).
@@ -51,17 +72,20 @@ impl Trajectory {
             obs_dim,
             obs: Vec::new(),
             actions: Vec::new(),
+            noise_free: Vec::new(),
             rewards: Vec::new(),
             return_: 0.0,
             episode,
         }
     }
 
-    /// Appends step `t`: the observation, the executed action and its reward.
-    pub fn push(&mut self, obs: &[f32], action: f32, reward: f64) {
+    /// Appends step `t`: the observation, the executed action, the noise-free action and the
+    /// reward.
+    pub fn push(&mut self, obs: &[f32], action: f32, noise_free: f32, reward: f64) {
         assert_eq!(obs.len(), self.obs_dim, "observation width");
         self.obs.extend_from_slice(obs);
         self.actions.push(action);
+        self.noise_free.push(noise_free);
         self.rewards.push(reward);
         self.return_ += reward;
     }
@@ -87,6 +111,12 @@ impl Trajectory {
         &self.actions
     }
 
+    /// Per step, the noise-free action of the policy that drove the episode (its deterministic
+    /// action where the shield accepts it, else the executed safe action).
+    pub fn noise_free(&self) -> &[f32] {
+        &self.noise_free
+    }
+
     pub fn rewards(&self) -> &[f64] {
         &self.rewards
     }
@@ -100,6 +130,28 @@ impl Trajectory {
 /// Default gradient steps per behaviour-cloning update (see [`ImitationSettings::updates`]).
 pub const UPDATES: u32 = 1;
 
+/// What mu-hat's imitation error on a kept trajectory is compared with (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeployRule {
+    /// Below the actor's deterministic action's error on the same trajectory: the threshold is
+    /// measured on the same noisy targets (the default).
+    BeatsActor,
+    /// Below `epsilon_hat` (the paper's literal rule; its floor is the exploration noise).
+    EpsilonHat,
+}
+
+impl DeployRule {
+    pub const ALL: [DeployRule; 2] = [DeployRule::BeatsActor, DeployRule::EpsilonHat];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DeployRule::BeatsActor => "beats-actor",
+            DeployRule::EpsilonHat => "epsilon-hat",
+        }
+    }
+}
+
 /// Additional-actor settings as written in a pipeline (all optional).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -110,9 +162,12 @@ pub struct ImitationSettings {
     pub batch_trajectories: u32,
     /// mu-hat's learning rate as a multiple of the actor's (section IV: five times).
     pub lr_factor: f32,
-    /// `epsilon-hat`: mu-hat is deployed once its mean squared action error on every kept
-    /// trajectory is below this (no published value; 0.01 = an RMS error of 0.1 in action units).
+    /// `epsilon-hat` of [`DeployRule::EpsilonHat`]: mu-hat is deployed once its mean squared
+    /// action error on every kept trajectory is below this (no published value; 0.01 = an RMS
+    /// error of 0.1 in action units, below the exploration noise floor: see the module docs).
     pub epsilon_hat: f64,
+    /// What the imitation error is compared with.
+    pub deploy_rule: DeployRule,
     /// Trajectories D-hat must hold before mu-hat can be deployed.
     pub deploy_min_trajectories: u32,
     /// Gradient steps on each sampled `B-hat` (Algorithm 2: "for many updates"; no published
@@ -127,6 +182,7 @@ impl Default for ImitationSettings {
             batch_trajectories: 10,
             lr_factor: 5.0,
             epsilon_hat: 0.01,
+            deploy_rule: DeployRule::BeatsActor,
             deploy_min_trajectories: 10,
             updates: UPDATES,
         }
@@ -146,6 +202,7 @@ pub struct ImitationConfig {
     batch_trajectories: usize,
     lr_factor: f32,
     epsilon_hat: f64,
+    deploy_rule: DeployRule,
     deploy_min_trajectories: usize,
     updates: usize,
 }
@@ -183,6 +240,7 @@ impl ImitationConfig {
             batch_trajectories: s.batch_trajectories as usize,
             lr_factor: s.lr_factor,
             epsilon_hat: s.epsilon_hat,
+            deploy_rule: s.deploy_rule,
             deploy_min_trajectories: s.deploy_min_trajectories as usize,
             updates: s.updates as usize,
         })
@@ -203,6 +261,10 @@ impl ImitationConfig {
 
     pub fn epsilon_hat(&self) -> f64 {
         self.epsilon_hat
+    }
+
+    pub fn deploy_rule(&self) -> DeployRule {
+        self.deploy_rule
     }
 
     pub fn deploy_min_trajectories(&self) -> usize {
@@ -354,42 +416,93 @@ pub fn imitation_errors<A: ImitationActor + ?Sized>(
     actor: &mut A,
     buffer: &BestTrajectories,
 ) -> Vec<f64> {
+    assert!(
+        buffer
+            .trajectories()
+            .iter()
+            .all(|t| t.obs_dim == actor.obs_dim()),
+        "mu-hat's input width"
+    );
+    policy_errors(buffer, |obs, out| actor.act_batch(obs, out))
+}
+
+/// The same error for any policy given as a batched forward (`predict(obs rows, out)` appends
+/// one action per row): e.g. the actor's deterministic action, the threshold of
+/// [`DeployRule::BeatsActor`].
+pub fn policy_errors(
+    buffer: &BestTrajectories,
+    mut predict: impl FnMut(&[f32], &mut Vec<f32>),
+) -> Vec<f64> {
     let mut predicted = Vec::new();
     buffer
         .trajectories()
         .iter()
         .map(|t| {
-            assert_eq!(actor.obs_dim(), t.obs_dim, "mu-hat's input width");
             predicted.clear();
-            actor.act_batch(&t.obs, &mut predicted);
-            let sum: f64 = predicted
-                .iter()
-                .zip(&t.actions)
-                .map(|(&p, &a)| f64::from(a - p).powi(2))
-                .sum();
-            sum / t.len() as f64
+            predict(&t.obs, &mut predicted);
+            assert_eq!(predicted.len(), t.len(), "one action per step");
+            mean_squared(&predicted, &t.actions)
         })
         .collect()
+}
+
+/// Each kept trajectory's exploration noise floor, `E[|a_t - a~_t|^2]` between its executed and
+/// its noise-free actions: the error of the noise-free policy that drove it.
+pub fn noise_floors(buffer: &BestTrajectories) -> Vec<f64> {
+    buffer
+        .trajectories()
+        .iter()
+        .map(|t| mean_squared(&t.noise_free, &t.actions))
+        .collect()
+}
+
+fn mean_squared(predicted: &[f32], targets: &[f32]) -> f64 {
+    let sum: f64 = predicted
+        .iter()
+        .zip(targets)
+        .map(|(&p, &a)| f64::from(a - p).powi(2))
+        .sum();
+    sum / targets.len().max(1) as f64
+}
+
+/// The per-trajectory errors the deployment check compares, in D-hat's order.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TrajectoryErrors {
+    /// mu-hat's imitation error.
+    pub mu_hat: Vec<f64>,
+    /// The actor's deterministic action's error on the same executed actions.
+    pub actor: Vec<f64>,
+    /// The exploration noise floor ([`noise_floors`]), for reports.
+    pub noise_floor: Vec<f64>,
 }
 
 /// The deployment check and the numbers behind it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DeploymentCheck {
     /// Per kept trajectory, highest return first.
-    pub errors: Vec<f64>,
-    /// The largest of `errors` (`None` for an empty buffer).
+    pub errors: TrajectoryErrors,
+    /// The largest of mu-hat's errors (`None` for an empty buffer).
     pub max_error: Option<f64>,
     /// mu-hat becomes the deployed policy.
     pub deploy: bool,
 }
 
 /// Section III.C's rule: mu-hat replaces the actor as the deployed policy when, for every kept
-/// trajectory, `E[|a - mu-hat(s)|^2] < epsilon-hat`, and D-hat holds at least
+/// trajectory, `E[|a - mu-hat(s)|^2]` is below the threshold of `config`'s [`DeployRule`] (the
+/// actor's error on that trajectory, or `epsilon-hat`), and D-hat holds at least
 /// `deploy_min_trajectories` of them. Execution still runs behind the shield and the tree.
-pub fn deployment_check(errors: Vec<f64>, config: &ImitationConfig) -> DeploymentCheck {
-    let max_error = errors.iter().copied().reduce(f64::max);
-    let deploy = errors.len() >= config.deploy_min_trajectories
-        && errors.iter().all(|&e| e < config.epsilon_hat);
+pub fn deployment_check(errors: TrajectoryErrors, config: &ImitationConfig) -> DeploymentCheck {
+    let n = errors.mu_hat.len();
+    assert!(
+        errors.actor.len() == n && errors.noise_floor.len() == n,
+        "one error of each kind per trajectory"
+    );
+    let max_error = errors.mu_hat.iter().copied().reduce(f64::max);
+    let below = |(i, &e): (usize, &f64)| match config.deploy_rule {
+        DeployRule::BeatsActor => e < errors.actor[i],
+        DeployRule::EpsilonHat => e < config.epsilon_hat,
+    };
+    let deploy = n >= config.deploy_min_trajectories && errors.mu_hat.iter().enumerate().all(below);
     DeploymentCheck {
         errors,
         max_error,
@@ -418,7 +531,7 @@ mod tests {
         let mut t = Trajectory::new(2, episode);
         for i in 0..len {
             let obs = [i as f32 / len as f32, 1.0];
-            t.push(&obs, f(&obs), ret / len as f64);
+            t.push(&obs, f(&obs), f(&obs), ret / len as f64);
         }
         t
     }
@@ -540,16 +653,37 @@ mod tests {
         assert_eq!((obs.len(), actions.len()), (2 * steps, steps));
     }
 
+    /// The check's inputs for mu-hat's errors against an actor with `actor` error everywhere.
+    fn against(mu_hat: Vec<f64>, actor: f64) -> TrajectoryErrors {
+        let n = mu_hat.len();
+        TrajectoryErrors {
+            mu_hat,
+            actor: vec![actor; n],
+            noise_floor: vec![0.0; n],
+        }
+    }
+
+    fn epsilon_rule(capacity: u32, min: u32) -> ImitationConfig {
+        ImitationConfig::new(&ImitationSettings {
+            capacity,
+            batch_trajectories: min,
+            deploy_min_trajectories: min,
+            deploy_rule: DeployRule::EpsilonHat,
+            ..ImitationSettings::default()
+        })
+        .unwrap()
+    }
+
     #[test]
     fn cloning_drives_the_error_below_epsilon_and_then_deploys() {
-        let c = config(12, 10, 10);
+        let c = epsilon_rule(12, 10);
         let target = |x: &[f32]| 0.8 * x[0] - 0.3;
         let mut d = BestTrajectories::new(&c);
         for e in 0..12 {
             d.offer(trajectory(e, -(e as f64), 20, target));
         }
         let mut actor = Linear { w: [0.0, 0.0] };
-        let before = deployment_check(imitation_errors(&mut actor, &d), &c);
+        let before = deployment_check(against(imitation_errors(&mut actor, &d), 1.0), &c);
         assert!(!before.deploy);
         assert!(before.max_error.unwrap() > c.epsilon_hat());
         let mut rng = ChaCha8Rng::seed_from_u64(9);
@@ -559,12 +693,61 @@ mod tests {
             last = bc_update(&mut actor, &d, &c, 0.1, &mut rng).unwrap();
         }
         assert!(last < first / 10.0, "loss {first} -> {last}");
-        let after = deployment_check(imitation_errors(&mut actor, &d), &c);
+        let after = deployment_check(against(imitation_errors(&mut actor, &d), 1.0), &c);
         assert!(after.deploy, "errors {:?}", after.errors);
-        assert_eq!(after.errors.len(), 12);
+        assert_eq!(after.errors.mu_hat.len(), 12);
         // The same errors with too few kept trajectories do not deploy.
-        let few = deployment_check(after.errors[..9].to_vec(), &c);
+        let few = deployment_check(against(after.errors.mu_hat[..9].to_vec(), 1.0), &c);
         assert!(!few.deploy);
+    }
+
+    /// Executed actions that carry exploration noise: even the exact noise-free policy has an
+    /// error equal to the noise variance, so an absolute epsilon-hat below it never deploys, while
+    /// the actor-relative rule deploys the policy that imitates better than the actor.
+    #[test]
+    fn the_noise_floor_blocks_an_absolute_epsilon_but_not_the_actor_relative_rule() {
+        let f = |x: &[f32]| 0.8 * x[0] - 0.3;
+        let noise = |t: usize| if t.is_multiple_of(2) { 0.3 } else { -0.3 };
+        let mut beats = config(12, 10, 10);
+        let mut d = BestTrajectories::new(&beats);
+        for e in 0..12 {
+            let mut t = Trajectory::new(2, e);
+            for i in 0..20 {
+                let obs = [i as f32 / 20.0, 1.0];
+                t.push(&obs, f(&obs) + noise(i), f(&obs), -(e as f64));
+            }
+            d.offer(t);
+        }
+        let floors = noise_floors(&d);
+        assert!(
+            floors.iter().all(|&x| (x - 0.09).abs() < 1e-6),
+            "{floors:?}"
+        );
+        // mu-hat = the noise-free policy; the actor is off by 0.2 everywhere.
+        let mut exact = Linear { w: [0.8, -0.3] };
+        let mu_hat = imitation_errors(&mut exact, &d);
+        let actor = policy_errors(&d, |obs, out| {
+            out.extend(obs.chunks(2).map(|x| f(x) + 0.2));
+        });
+        for (m, a) in mu_hat.iter().zip(&actor) {
+            assert!(
+                (m - 0.09).abs() < 1e-6 && (a - 0.13).abs() < 1e-6,
+                "{m} {a}"
+            );
+        }
+        let errors = TrajectoryErrors {
+            mu_hat,
+            actor,
+            noise_floor: floors,
+        };
+        assert!(deployment_check(errors.clone(), &beats).deploy);
+        assert!(!deployment_check(errors.clone(), &epsilon_rule(12, 10)).deploy);
+        // One trajectory on which the actor imitates better keeps the actor.
+        let mut worse = errors;
+        worse.actor[3] = 0.05;
+        assert!(!deployment_check(worse, &beats).deploy);
+        beats.deploy_min_trajectories = 13;
+        assert!(!deployment_check(against(vec![0.0; 12], 1.0), &beats).deploy);
     }
 
     /// Records what each gradient step was asked to fit.
@@ -623,8 +806,14 @@ mod tests {
         d.offer(trajectory(1, -2.0, 2, |_| -1.0));
         let mut zero = Linear { w: [0.0, 0.0] };
         assert_eq!(imitation_errors(&mut zero, &d), [0.25, 1.0]);
-        let check = deployment_check(vec![0.25, 1.0], &c);
+        assert_eq!(
+            policy_errors(&d, |obs, out| out.extend(obs.chunks(2).map(|_| 0.5))),
+            [0.0, 2.25]
+        );
+        assert_eq!(noise_floors(&d), [0.0, 0.0]);
+        let check = deployment_check(against(vec![0.25, 1.0], 2.0), &c);
         assert_eq!(check.max_error, Some(1.0));
+        assert!(check.deploy);
         let empty = BestTrajectories::new(&c);
         assert_eq!(
             bc_update(
@@ -636,7 +825,7 @@ mod tests {
             ),
             None
         );
-        assert!(!deployment_check(Vec::new(), &c).deploy);
+        assert!(!deployment_check(TrajectoryErrors::default(), &c).deploy);
     }
 
     #[test]
@@ -682,6 +871,19 @@ mod tests {
         }
         assert!((ImitationConfig::default().lr(1e-5) - 5e-5).abs() < 1e-12);
         assert!(toml::from_str::<ImitationSettings>("capacity = 30\nepsilon_hat = 0.02").is_ok());
+        let rule: ImitationSettings = toml::from_str("deploy_rule = \"epsilon-hat\"").unwrap();
+        assert_eq!(rule.deploy_rule, DeployRule::EpsilonHat);
+        assert_eq!(
+            ImitationSettings::default().deploy_rule,
+            DeployRule::BeatsActor
+        );
+        assert!(DeployRule::ALL.iter().all(|r| {
+            let text = format!("deploy_rule = \"{}\"", r.as_str());
+            toml::from_str::<ImitationSettings>(&text)
+                .unwrap()
+                .deploy_rule
+                == *r
+        }));
         assert!(toml::from_str::<ImitationSettings>("capacty = 30").is_err());
     }
 }

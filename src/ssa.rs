@@ -8,8 +8,11 @@
 //! - `ssa`: an unsafe action is replaced by the searching tree's choice over `A'` (Algorithm 1,
 //!   eqs. 11-12); finished episodes enter the best-trajectory buffer D-hat (eq. 19) and the
 //!   additional actor mu-hat is trained by behaviour cloning (eq. 20) at every policy update; it
-//!   becomes the deployed policy when its imitation error is below epsilon-hat at the end of
-//!   training.
+//!   becomes the deployed policy when it passes the deployment check at the end of training
+//!   ([`crate::imitation::deployment_check`]: by default it must imitate every kept trajectory
+//!   more closely than the actor's deterministic action does). The check also runs after every
+//!   training episode and is recorded ([`EpisodeResult::imitation`]), so a run shows when mu-hat
+//!   became deployable.
 //!
 //! The replay buffer stores `(s, a_executed, r, s', d)`; optionally the rejected action too, as a
 //! penalised terminal transition. Execution episodes use the deployed policy's deterministic
@@ -33,8 +36,8 @@ use crate::agents::{Agent, Experience};
 use crate::env::{EnvError, EnvState, Step, TrainEnv};
 use crate::episode::EpisodeSummary;
 use crate::imitation::{
-    bc_update, deployment_check, imitation_errors, BestTrajectories, DeploymentCheck,
-    ImitationActor, ImitationConfig, Trajectory,
+    bc_update, deployment_check, imitation_errors, noise_floors, policy_errors, BestTrajectories,
+    DeploymentCheck, ImitationActor, ImitationConfig, Trajectory, TrajectoryErrors,
 };
 use crate::nn::{supervised_step, Activation, Adam, AdamConfig, Mlp, MlpCache, MlpGrads, MlpSpec};
 use crate::search::{
@@ -237,7 +240,13 @@ pub struct SsaConfig {
     pub store_rejected: bool,
     pub search: SearchConfig,
     pub imitation: ImitationConfig,
-    /// mu-hat's hidden layers.
+    /// mu-hat's hidden layers. Default: the paper's actor structure, four layers of 256
+    /// ([`crate::agents::PAPER_HIDDEN`]; section IV: "the originally additional actor is designed
+    /// the same with the actor", its ablation varies it). Measured at the evidence budget (up-4,
+    /// 100 episodes, seed 1) against two layers of 64: lower imitation error on D-hat (worst kept
+    /// trajectory 0.19 vs 0.26 for DDPG, 0.32 vs 0.34 for SAC; SAC's late trajectories 0.011-0.016
+    /// vs 0.058-0.067) and higher execution returns (-3235 vs -5777, -4235 vs -6066), for
+    /// 32 ms instead of 1.5 ms per behaviour-cloning step (release, 2 shared cores).
     pub imitation_hidden: Vec<usize>,
     /// Keep the per-step records of every this-many-th training episode (0: none).
     pub record_training_every: u32,
@@ -252,7 +261,7 @@ impl Default for SsaConfig {
             store_rejected: false,
             search: SearchConfig::default(),
             imitation: ImitationConfig::default(),
-            imitation_hidden: vec![64, 64],
+            imitation_hidden: crate::agents::PAPER_HIDDEN.to_vec(),
             record_training_every: 50,
         }
     }
@@ -310,6 +319,57 @@ pub struct EpisodeResult {
     /// The per-step records (execution episodes, and sampled training episodes).
     pub steps: Vec<StepDetail>,
     pub interventions: Vec<InterventionDetail>,
+    /// Execution: the policy that proposed the actions. Training: the policy the deployment
+    /// check picks after this episode (the exploring actor acted either way).
+    pub deployed: PolicyKind,
+    /// `ssa` training: the deployment check after this episode; `None` otherwise.
+    pub imitation: Option<ImitationStatus>,
+}
+
+/// Which policy is (or would be) deployed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PolicyKind {
+    /// The agent's deterministic action.
+    Actor,
+    /// The additional actor mu-hat.
+    MuHat,
+}
+
+impl PolicyKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PolicyKind::Actor => "actor",
+            PolicyKind::MuHat => "mu-hat",
+        }
+    }
+}
+
+/// The deployment check after one training episode, reduced to what a table row holds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImitationStatus {
+    /// Trajectories in D-hat.
+    pub kept: u32,
+    /// The largest per-trajectory imitation error of mu-hat over D-hat.
+    pub mu_hat_error: f64,
+    /// The largest per-trajectory error of the actor's deterministic action over D-hat.
+    pub actor_error: f64,
+    /// The largest per-trajectory exploration noise floor over D-hat.
+    pub noise_floor: f64,
+    /// mu-hat passed the check.
+    pub deployable: bool,
+}
+
+impl ImitationStatus {
+    fn new(check: &DeploymentCheck, kept: usize) -> ImitationStatus {
+        let max = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::max);
+        ImitationStatus {
+            kept: kept as u32,
+            mu_hat_error: max(&check.errors.mu_hat),
+            actor_error: max(&check.errors.actor),
+            noise_floor: max(&check.errors.noise_floor),
+            deployable: check.deploy,
+        }
+    }
 }
 
 impl EpisodeResult {
@@ -321,6 +381,8 @@ impl EpisodeResult {
             protects: 0,
             steps: Vec::new(),
             interventions: Vec::new(),
+            deployed: PolicyKind::Actor,
+            imitation: None,
         }
     }
 
@@ -514,7 +576,10 @@ pub fn run(
                     done: true,
                 });
             }
-            trajectory.push(&obs, choice.executed as f32, step.reward.total);
+            if variant == Variant::Ssa {
+                let noise_free = noise_free_action(shield, &*agent, &s, &obs, choice.executed);
+                trajectory.push(&obs, choice.executed as f32, noise_free, step.reward.total);
+            }
             result.summary.add(&step);
             if let Some(i) = choice.intervention {
                 result.protects += 1;
@@ -543,15 +608,22 @@ pub fn run(
                 break;
             }
         }
-        if variant == Variant::Ssa && s.env.done {
-            d_hat.offer(trajectory);
+        if variant == Variant::Ssa {
+            if s.env.done {
+                d_hat.offer(trajectory);
+            }
+            let check = check_deployment(&mut mu_hat, &*agent, &d_hat, &config.imitation);
+            result.imitation = Some(ImitationStatus::new(&check, d_hat.len()));
+            if check.deploy {
+                result.deployed = PolicyKind::MuHat;
+            }
         }
         training.push(result);
         progress(u64::from(episode) + 1);
     }
     let training_wall_s = start.elapsed().as_secs_f64();
     let imitation = (variant == Variant::Ssa)
-        .then(|| deployment_check(imitation_errors(&mut mu_hat, &d_hat), &config.imitation));
+        .then(|| check_deployment(&mut mu_hat, &*agent, &d_hat, &config.imitation));
     let imitation_deployed = imitation.as_ref().is_some_and(|c| c.deploy);
     let start = Instant::now();
     let mut execution = Vec::with_capacity(config.execution_episodes as usize);
@@ -584,6 +656,51 @@ pub fn run(
     })
 }
 
+/// The noise-free action of step `s` for D-hat's noise floor: the agent's deterministic action
+/// where the shield accepts it, else the executed safe action. No RNG is drawn, so recording it
+/// leaves the run unchanged.
+fn noise_free_action(
+    shield: &Shield,
+    agent: &dyn Agent,
+    s: &ShieldState,
+    obs: &[f32],
+    executed: f64,
+) -> f32 {
+    let greedy = f64::from(agent.greedy(obs)).clamp(-1.0, 1.0);
+    let a = if shield.is_safe(s, greedy) {
+        greedy
+    } else {
+        executed
+    };
+    a as f32
+}
+
+/// The deployment check on D-hat: mu-hat's errors against the actor's deterministic action's
+/// (one batched forward per trajectory each) and the noise floors.
+fn check_deployment(
+    mu_hat: &mut MlpActor,
+    agent: &dyn Agent,
+    d_hat: &BestTrajectories,
+    config: &ImitationConfig,
+) -> DeploymentCheck {
+    let mut cache = MlpCache::new();
+    let actor = policy_errors(d_hat, |obs, out| {
+        let rows = ArrayView2::from_shape((obs.len() / 3, 3), obs).expect("row-major observations");
+        out.extend(
+            agent
+                .greedy_batch(rows, &mut cache)
+                .iter()
+                .map(|a| a.clamp(-1.0, 1.0)),
+        );
+    });
+    let errors = TrajectoryErrors {
+        mu_hat: imitation_errors(mu_hat, d_hat),
+        actor,
+        noise_floor: noise_floors(d_hat),
+    };
+    deployment_check(errors, config)
+}
+
 /// One execution episode: the deployed policy's deterministic action behind the protection,
 /// the same policy looking ahead in the tree.
 fn execute(
@@ -594,6 +711,10 @@ fn execute(
     proposal: &dyn Fn(&DeployedProposer, &[f32]) -> f32,
 ) -> Result<EpisodeResult, SsaError> {
     let mut result = EpisodeResult::new(false, episode);
+    result.deployed = match deployed.policy {
+        DeployedPolicy::Actor(_) => PolicyKind::Actor,
+        DeployedPolicy::MuHat(_) => PolicyKind::MuHat,
+    };
     let mut s = lp.shield.initial_state();
     let mut t = 0u64;
     while !s.env.done {
@@ -785,6 +906,79 @@ mod tests {
             assert_eq!(key(e), first);
         }
         assert!(run.imitation.is_some());
+    }
+
+    /// The deployment check runs after every `ssa` training episode; the last one decides what
+    /// execution deploys, and execution records it. Other variants have no check.
+    #[test]
+    fn every_ssa_training_episode_records_the_deployment_check() {
+        let shield = shield("up-4");
+        let config = SsaConfig {
+            training: TrainingConfig {
+                episodes: 6,
+                warmup_steps: 50,
+                ..TrainingConfig::default()
+            },
+            execution_episodes: 1,
+            imitation: ImitationConfig::new(&crate::imitation::ImitationSettings {
+                capacity: 4,
+                batch_trajectories: 2,
+                deploy_min_trajectories: 2,
+                ..Default::default()
+            })
+            .unwrap(),
+            imitation_hidden: vec![8],
+            ..SsaConfig::default()
+        };
+        let go = |variant| {
+            let mut agent = small_sac(2);
+            let mut rng = ChaCha8Rng::seed_from_u64(2);
+            run(
+                &mut agent,
+                &shield,
+                variant,
+                &config,
+                &mut rng,
+                &|| false,
+                &mut |_| {},
+            )
+            .unwrap()
+        };
+        let ssa = go(Variant::Ssa);
+        let kept: Vec<u32> = ssa
+            .training
+            .iter()
+            .map(|e| e.imitation.expect("checked").kept)
+            .collect();
+        assert_eq!(
+            kept,
+            [1, 2, 3, 4, 4, 4],
+            "every finished episode enters until N-hat"
+        );
+        for e in &ssa.training {
+            let status = e.imitation.unwrap();
+            assert_eq!(e.deployed == PolicyKind::MuHat, status.deployable);
+            assert!(status.mu_hat_error >= 0.0 && status.actor_error >= 0.0);
+            assert!(status.noise_floor >= 0.0, "SAC explores with samples");
+        }
+        assert!(
+            !ssa.training[0].imitation.unwrap().deployable,
+            "one trajectory < 2"
+        );
+        let last = ssa.training.last().unwrap().imitation.unwrap();
+        assert_eq!(last.deployable, ssa.imitation_deployed);
+        let check = ssa.imitation.as_ref().unwrap();
+        assert_eq!(check.errors.mu_hat.len(), 4);
+        assert_eq!(check.max_error, Some(last.mu_hat_error));
+        let executed = ssa.execution[0].deployed;
+        assert_eq!(executed == PolicyKind::MuHat, ssa.imitation_deployed);
+        let shielded = go(Variant::Shield);
+        assert!(shielded.imitation.is_none());
+        assert!(shielded
+            .training
+            .iter()
+            .chain(&shielded.execution)
+            .all(|e| e.imitation.is_none() && e.deployed == PolicyKind::Actor));
     }
 
     #[test]

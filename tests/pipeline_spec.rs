@@ -559,6 +559,11 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         ),
         ("[ssa]\nepsilon_hat = 0.0", "ssa.epsilon_hat", "positive"),
         (
+            "[ssa]\ndeploy_rule = \"always\"",
+            "ssa.deploy_rule",
+            "beats-actor, epsilon-hat",
+        ),
+        (
             "[shield]\naction_levels = 1",
             "shield.action_levels",
             "at least 2",

@@ -37,7 +37,7 @@ use super::spec::{hex, Algo, Variant};
 use super::PipelineError;
 use crate::agents::{DdpgConfig, NoiseConfig, SacConfig, Temperature};
 use crate::env::{EnvConfig, EnvError, TrainEnv};
-use crate::imitation::{ImitationConfig, ImitationSettings};
+use crate::imitation::{DeployRule, ImitationConfig, ImitationSettings};
 use crate::line::Line;
 use crate::search::{DepthRule, SearchConfig, SearchSettings};
 use crate::shield::{Monitor, Replacement, Shield, ShieldConfig, Spec};
@@ -466,8 +466,13 @@ pub struct SsaSettings {
     pub best_trajectories: i64,
     /// |B-hat|: trajectories per behaviour-cloning minibatch.
     pub bc_batch_trajectories: i64,
-    /// epsilon-hat: mu-hat is deployed once its imitation error is below this.
+    /// epsilon-hat: with `deploy_rule = "epsilon-hat"`, mu-hat is deployed once its imitation
+    /// error is below this on every kept trajectory.
     pub epsilon_hat: f64,
+    /// What mu-hat's imitation error on each kept trajectory must be below to deploy it:
+    /// `beats-actor` (the actor's deterministic action's error there; the default) or
+    /// `epsilon-hat` (see `crate::imitation`).
+    pub deploy_rule: String,
     /// Trajectories D-hat must hold before mu-hat can be deployed.
     pub deploy_min_trajectories: i64,
     /// Gradient steps of mu-hat on each sampled B-hat (Algorithm 2's "many updates").
@@ -477,6 +482,11 @@ pub struct SsaSettings {
 }
 
 const DEPTHS: [(&str, bool); 2] = [("next-update", true), ("fixed", false)];
+
+const DEPLOY_RULES: [(&str, DeployRule); 2] = [
+    ("beats-actor", DeployRule::BeatsActor),
+    ("epsilon-hat", DeployRule::EpsilonHat),
+];
 
 impl Default for SsaSettings {
     fn default() -> Self {
@@ -497,6 +507,7 @@ impl Default for SsaSettings {
             best_trajectories: i64::from(im.capacity),
             bc_batch_trajectories: i64::from(im.batch_trajectories),
             epsilon_hat: im.epsilon_hat,
+            deploy_rule: im.deploy_rule.as_str().to_string(),
             deploy_min_trajectories: i64::from(im.deploy_min_trajectories),
             bc_updates: i64::from(im.updates),
             store_rejected: s.store_rejected,
@@ -547,6 +558,7 @@ impl SsaSettings {
             batch_trajectories: count("ssa.bc_batch_trajectories", self.bc_batch_trajectories, 1)?,
             lr_factor: positive("ssa.actor_lr_factor", self.actor_lr_factor)? as f32,
             epsilon_hat: positive("ssa.epsilon_hat", self.epsilon_hat)?,
+            deploy_rule: one_of("ssa.deploy_rule", &self.deploy_rule, &DEPLOY_RULES)?,
             deploy_min_trajectories: count(
                 "ssa.deploy_min_trajectories",
                 self.deploy_min_trajectories,

@@ -53,6 +53,17 @@ pub struct EpisodeRow {
     pub interventions: u32,
     /// Stopped within the scheduled running time plus 30 s.
     pub schedule_met: bool,
+    /// A learned cell's deployed policy and deployment check; `None` for fixed policies and the
+    /// optimum.
+    pub policy: Option<EpisodePolicy>,
+}
+
+/// Which policy a learned cell's episode deployed, and (`ssa` training) the deployment check
+/// after it (see [`crate::ssa::EpisodeResult::deployed`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodePolicy {
+    pub deployed: crate::ssa::PolicyKind,
+    pub imitation: Option<crate::ssa::ImitationStatus>,
 }
 
 /// The steps of one recorded episode (the steps table holds execution episodes).
@@ -203,6 +214,7 @@ impl CellRunner for FixedRunner {
                 summary: run.summary,
                 interventions: 0,
                 schedule_met: schedule_met(ctx.env, &run.summary),
+                policy: None,
             });
             tables.steps.push(EpisodeSteps {
                 phase: Phase::Execution,
@@ -245,6 +257,7 @@ impl CellRunner for OptimalRunner {
                 summary,
                 interventions: 0,
                 schedule_met: schedule_met(ctx.env, &summary),
+                policy: None,
             });
         }
         if ctx.config.execution_episodes > 0 {
@@ -408,6 +421,10 @@ pub(crate) fn push_result(
         summary: r.summary,
         interventions: r.protects,
         schedule_met: schedule_met(env, &r.summary),
+        policy: Some(EpisodePolicy {
+            deployed: r.deployed,
+            imitation: r.imitation,
+        }),
     });
     if !r.steps.is_empty() {
         tables.steps.push(EpisodeSteps {

@@ -8,12 +8,13 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use arrow_array::RecordBatch;
 
 use super::cell::{Cell, CODE_VERSION};
-use super::runner::{CellTables, StepExtra};
+use super::runner::{CellTables, EpisodeRow, StepExtra};
 use crate::results::{write_parquet_atomic, Columns, ResultsError};
+use crate::ssa::ImitationStatus;
 use crate::trajectory::trajectory_batch;
 
 /// Version of the tables' schemas; bump it with any change to a column.
-pub const SCHEMA_VERSION: &str = "3";
+pub const SCHEMA_VERSION: &str = "4";
 pub const TABLES: [&str; 4] = ["episodes", "steps", "interventions", "timings"];
 
 /// Facts about the run shared by every cell: code and machine.
@@ -116,9 +117,19 @@ pub fn write_tables(
     Ok(())
 }
 
+/// `actor` / `mu-hat` for a learned cell's episode, `none` for fixed policies and the optimum.
+fn deployed_policy(r: &EpisodeRow) -> &'static str {
+    r.policy.map_or("none", |p| p.deployed.as_str())
+}
+
+fn nan_or(i: Option<ImitationStatus>, f: impl Fn(&ImitationStatus) -> f64) -> f64 {
+    i.as_ref().map_or(f64::NAN, f)
+}
+
 fn episodes_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
     let e = &t.episodes;
     let s = || e.iter().map(|r| &r.summary);
+    let imitation = || e.iter().map(|r| r.policy.and_then(|p| p.imitation));
     Columns::new()
         .dict("phase", e.iter().map(|r| r.phase.as_str()))
         .u32("episode", e.iter().map(|r| r.episode))
@@ -135,6 +146,23 @@ fn episodes_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
         .bool("stopped", s().map(|s| s.stopped))
         .f64("stop_short_m", s().map(|s| s.stop_short_m))
         .bool("truncated", s().map(|s| s.truncated))
+        .dict("deployed_policy", e.iter().map(|r| deployed_policy(r)))
+        .u32(
+            "d_hat_trajectories",
+            imitation().map(|i| i.map_or(0, |i| i.kept)),
+        )
+        .f64(
+            "imitation_error_max",
+            imitation().map(|i| nan_or(i, |i| i.mu_hat_error)),
+        )
+        .f64(
+            "actor_error_max",
+            imitation().map(|i| nan_or(i, |i| i.actor_error)),
+        )
+        .f64(
+            "noise_floor_max",
+            imitation().map(|i| nan_or(i, |i| i.noise_floor)),
+        )
         .into_batch("episodes")
 }
 
