@@ -23,18 +23,28 @@
 //! actions (eq. 20, kept here), and they carry the exploration that produced them (DDPG: OU noise,
 //! SAC: policy samples), so no deterministic policy can bring that error to zero: each trajectory
 //! has a noise floor, `E|a - a~|^2` with `a~` the noise-free action of the policy that drove it
-//! ([`Trajectory::noise_free`]). Measured at the evidence budget (`pipelines/evidence.toml`, up-4
-//! and down-4, 100 episodes) the floors reach 0.03-0.13 (DDPG) and 0.15-0.22 (SAC's early,
-//! wide samples), and the kept trajectories come from actors of different training stages, so
-//! mu-hat's errors stay at 0.06-0.34: an absolute `epsilon-hat` of 0.01 never deploys it, and any
-//! absolute value would be a guess tied to one agent's noise. The default rule
-//! ([`DeployRule::BeatsActor`]) therefore measures the threshold on the same noisy targets: mu-hat
-//! is deployed when, on every kept trajectory, it imitates the executed actions more closely than
-//! the actor's own deterministic action does, i.e. `epsilon-hat` per trajectory is the error of
-//! the policy mu-hat would replace, which contains the same noise floor. Both candidates run
-//! behind the shield (and tree) at execution, so the rule chooses which safe policy needs the
-//! shield less, not whether execution is safe. The paper's absolute rule is
-//! [`DeployRule::EpsilonHat`].
+//! ([`Trajectory::noise_free`]). Measured at the evidence budget (`pipelines/evidence.toml`: up-4
+//! and down-4, seeds 1-3, 100 episodes; README) the largest floor over D-hat at the end of
+//! training is 0.09-0.14 (DDPG) and 0.18-0.25 (SAC, whose early samples are wide), and the kept
+//! trajectories come from actors of different training stages, so mu-hat's worst per-trajectory
+//! error stays at 0.18-0.25 and 0.26-0.31: an absolute `epsilon-hat` of 0.01 never deploys it,
+//! and any absolute value would be a guess tied to one agent's noise and budget. Recording the
+//! noise-free action as the BC target instead was measured too (up-4 and down-4, SAC and DDPG,
+//! seed 1, a two-layer-64 mu-hat trained side by side with one on the executed target): its worst
+//! per-trajectory error against its own targets stays at 0.16-0.19 (the stage mixture remains),
+//! and executed behind the shield and tree it crawled (488-945 s against 128-138 s for the
+//! executed target): the noise-free labels of early actors are not what earned the kept returns.
+//!
+//! The default rule ([`DeployRule::BeatsActor`]) therefore measures the threshold on the same
+//! noisy targets: mu-hat is deployed when, on every kept trajectory, it imitates the executed
+//! actions more closely than the actor's own deterministic action does, i.e. `epsilon-hat` per
+//! trajectory is the error of the policy mu-hat would replace, which contains the same noise floor.
+//! Both candidates run behind the shield (and tree) at execution, so the rule chooses which safe
+//! policy needs the shield less, not whether execution is safe. It is a relative bar: the actor is
+//! not trained to imitate D-hat, so at the evidence budget mu-hat first passes after 9-22 training
+//! episodes (`deploy_min_trajectories` keeps it from passing on a near-empty D-hat), and the
+//! check's numbers are recorded per training episode so the margin can be read. The paper's
+//! absolute rule is [`DeployRule::EpsilonHat`].
 
 use serde::Deserialize;
 

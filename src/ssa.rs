@@ -243,10 +243,12 @@ pub struct SsaConfig {
     /// mu-hat's hidden layers. Default: the paper's actor structure, four layers of 256
     /// ([`crate::agents::PAPER_HIDDEN`]; section IV: "the originally additional actor is designed
     /// the same with the actor", its ablation varies it). Measured at the evidence budget (up-4,
-    /// 100 episodes, seed 1) against two layers of 64: lower imitation error on D-hat (worst kept
-    /// trajectory 0.19 vs 0.26 for DDPG, 0.32 vs 0.34 for SAC; SAC's late trajectories 0.011-0.016
-    /// vs 0.058-0.067) and higher execution returns (-3235 vs -5777, -4235 vs -6066), for
-    /// 32 ms instead of 1.5 ms per behaviour-cloning step (release, 2 shared cores).
+    /// 100 episodes, seed 1, trained side by side with a two-layer-64 mu-hat on the same
+    /// minibatches): lower imitation error on D-hat (worst kept trajectory 0.19 vs 0.26 for DDPG,
+    /// 0.32 vs 0.34 for SAC; SAC's best-imitated trajectories 0.011-0.016 vs 0.058-0.065) and
+    /// higher execution returns behind the shield and tree (-3235 vs -5777 DDPG, -4235 vs -6066
+    /// SAC), for 27-32 ms instead of 1.3-1.5 ms per behaviour-cloning step (release, 2 shared
+    /// cores).
     pub imitation_hidden: Vec<usize>,
     /// Keep the per-step records of every this-many-th training episode (0: none).
     pub record_training_every: u32,
@@ -958,9 +960,13 @@ mod tests {
         for e in &ssa.training {
             let status = e.imitation.unwrap();
             assert_eq!(e.deployed == PolicyKind::MuHat, status.deployable);
-            assert!(status.mu_hat_error >= 0.0 && status.actor_error >= 0.0);
-            assert!(status.noise_floor >= 0.0, "SAC explores with samples");
+            assert!(status.mu_hat_error.is_finite() && status.actor_error.is_finite());
         }
+        // SAC's samples differ from its deterministic action: the kept trajectories have a floor.
+        assert!(ssa
+            .training
+            .iter()
+            .all(|e| e.imitation.unwrap().noise_floor > 0.0));
         assert!(
             !ssa.training[0].imitation.unwrap().deployable,
             "one trajectory < 2"

@@ -56,10 +56,15 @@ fn u32s(batches: &[RecordBatch], name: &str) -> Vec<u32> {
 }
 
 fn phases(batches: &[RecordBatch]) -> Vec<String> {
+    strings(batches, "phase")
+}
+
+/// A dictionary-encoded string column.
+fn strings(batches: &[RecordBatch], name: &str) -> Vec<String> {
     batches
         .iter()
         .flat_map(|b| {
-            let c = b.column_by_name("phase").unwrap();
+            let c = b.column_by_name(name).unwrap_or_else(|| panic!("{name}"));
             let dict = c.as_dictionary::<Int32Type>();
             let values = dict.values().as_string::<i32>();
             dict.keys()
@@ -243,6 +248,18 @@ fn ablation_varies_the_additional_actor_and_the_report_draws_each_structure() {
         let p = phases(&episodes);
         assert_eq!(p.iter().filter(|p| *p == "training").count(), 3);
         assert_eq!(p.iter().filter(|p| *p == "execution").count(), 2);
+        // Three episodes leave D-hat below deploy_min_trajectories (10): the actor executes, and
+        // every training row records the check on the trajectories kept so far.
+        assert!(strings(&episodes, "deployed_policy")
+            .iter()
+            .all(|d| d == "actor"));
+        let kept = u32s(&episodes, "d_hat_trajectories");
+        assert!(kept[..3].iter().all(|&k| (1..=3).contains(&k)), "{kept:?}");
+        assert_eq!(kept[3..], [0, 0]);
+        let errors = f64s(&episodes, "imitation_error_max");
+        assert!(
+            errors[..3].iter().all(|e| e.is_finite()) && errors[3..].iter().all(|e| e.is_nan())
+        );
         let config = &metadata(&cell.join("episodes.parquet"))["ssa_drl.cell_config"];
         assert!(
             config.contains(&format!("learner = \"{learner}\"")),

@@ -8,11 +8,12 @@
 //! Why this budget: at 30 episodes of 32-unit networks (this test's earlier budget) SAC's
 //! deterministic action `tanh(mean)` still crawls at the speed floor, so neither SAC variant was
 //! ever corrected in execution (0 vs 0) and a protect comparison said nothing. Measured with seeds
-//! 1-6 at this budget: Shield-SAC is corrected on every seed (1-11 times per execution episode) and every
-//! execution episode of both variants finishes the trip; SSA is strictly below Shield for DDPG on
-//! every seed and for SAC on seeds 2, 4 and 6, while on seeds 1, 3 and 5 SSA-SAC ties or exceeds
-//! Shield-SAC on a section (up-4: 3 vs 1, 3 vs 3, 1 vs 1): SAC at 100 episodes is still
-//! seed-dependent. Summed over the six seeds SSA-SAC has 13 vs 21 (up-4) and 12 vs 36 (down-4).
+//! 1-6 at this budget: Shield-SAC is corrected on every seed (1-11 times per execution episode)
+//! and every execution episode of both variants finishes the trip; SSA is strictly below Shield
+//! for DDPG on every seed and for SAC on seeds 2, 4 and 6, while on seeds 1, 3 and 5 SSA-SAC ties
+//! or exceeds Shield-SAC on a section (up-4: 3 vs 1, 3 vs 3, 1 vs 1): SAC at 100 episodes is
+//! still seed-dependent. Summed over the six seeds SSA-SAC has 13 vs 21 (up-4) and 12 vs 36
+//! (down-4) per execution episode.
 
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;

@@ -146,7 +146,7 @@ fn episodes_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
         .bool("stopped", s().map(|s| s.stopped))
         .f64("stop_short_m", s().map(|s| s.stop_short_m))
         .bool("truncated", s().map(|s| s.truncated))
-        .dict("deployed_policy", e.iter().map(|r| deployed_policy(r)))
+        .dict("deployed_policy", e.iter().map(deployed_policy))
         .u32(
             "d_hat_trajectories",
             imitation().map(|i| i.map_or(0, |i| i.kept)),
