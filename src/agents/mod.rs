@@ -29,6 +29,21 @@ use crate::nn::{Activation, Backend, MlpCache, MlpSpec};
 /// The paper's hidden layers: four fully connected layers of 256.
 pub const PAPER_HIDDEN: [usize; 4] = [256; 4];
 
+/// `$agent` (`Ddpg` or `Sac`) boxed on `$backend`, from the same seeded initial weights.
+macro_rules! boxed_on {
+    ($agent:ident, $config:expr, $obs_dim:expr, $seed:expr, $backend:expr) => {
+        Ok(match $backend {
+            Backend::Ndarray => Box::new($agent::new($config, $obs_dim, $seed)?),
+            #[cfg(feature = "tch")]
+            b @ (Backend::TchCpu | Backend::TchCuda) => Box::new(
+                $agent::<crate::nn::TchMlp>::on_device($config, $obs_dim, $seed, &tch_device(b))?,
+            ),
+            #[cfg(not(feature = "tch"))]
+            other => return Err(format!("backend `{}` is not in this build", other.as_str())),
+        })
+    };
+}
+
 /// A fresh DDPG agent on `backend`, initialised from `seed` (the same weights on every backend).
 pub fn ddpg_on(
     config: DdpgConfig,
@@ -36,18 +51,7 @@ pub fn ddpg_on(
     seed: u64,
     backend: Backend,
 ) -> Result<Box<dyn Agent>, String> {
-    Ok(match backend {
-        Backend::Ndarray => Box::new(Ddpg::new(config, obs_dim, seed)?),
-        #[cfg(feature = "tch")]
-        Backend::TchCpu | Backend::TchCuda => Box::new(Ddpg::<crate::nn::TchMlp>::on_device(
-            config,
-            obs_dim,
-            seed,
-            &tch_device(backend),
-        )?),
-        #[cfg(not(feature = "tch"))]
-        other => return Err(format!("backend `{}` is not in this build", other.as_str())),
-    })
+    boxed_on!(Ddpg, config, obs_dim, seed, backend)
 }
 
 /// A fresh SAC agent on `backend`, initialised from `seed` (the same weights on every backend).
@@ -57,18 +61,7 @@ pub fn sac_on(
     seed: u64,
     backend: Backend,
 ) -> Result<Box<dyn Agent>, String> {
-    Ok(match backend {
-        Backend::Ndarray => Box::new(Sac::new(config, obs_dim, seed)?),
-        #[cfg(feature = "tch")]
-        Backend::TchCpu | Backend::TchCuda => Box::new(Sac::<crate::nn::TchMlp>::on_device(
-            config,
-            obs_dim,
-            seed,
-            &tch_device(backend),
-        )?),
-        #[cfg(not(feature = "tch"))]
-        other => return Err(format!("backend `{}` is not in this build", other.as_str())),
-    })
+    boxed_on!(Sac, config, obs_dim, seed, backend)
 }
 
 #[cfg(feature = "tch")]
