@@ -299,6 +299,18 @@ unsafe fn fma_chains_avx2(iters: u64) -> f32 {
         .sum()
 }
 
+/// `", X GFLOP/s (Y % of the measured P GFLOP/s FMA peak)"` for `flops` done in `ns`.
+fn rate(flops: f64, ns: f64, peak: Option<f64>) -> String {
+    let gflops = flops / ns;
+    let of_peak = peak.map_or(String::new(), |p| {
+        format!(
+            " ({:.1} % of the measured {p:.1} GFLOP/s FMA peak)",
+            100.0 * gflops / p
+        )
+    });
+    format!(", {gflops:.1} GFLOP/s{of_peak}")
+}
+
 /// Times 200 single updates and reports one line with the wall-clock ms, the GFLOP/s and the
 /// fraction of `peak` (GFLOP/s, measured by [`fma_peak_gflops`]), and (on Linux) the thread's
 /// on-CPU ms per update, which is what the core delivered when other work shares it.
@@ -322,15 +334,9 @@ fn update_measurements(
         }
     });
     let rate_note = |median_ns: f64| {
-        let gflops = flops / median_ns;
-        let of_peak = peak.map_or(String::new(), |p| {
-            format!(
-                " ({:.1} % of the measured {p:.1} GFLOP/s FMA peak)",
-                100.0 * gflops / p
-            )
-        });
         format!(
-            ", {gflops:.1} GFLOP/s{of_peak}; {:.3} GFLOP per update, {shape}",
+            "{}; {:.3} GFLOP per update, {shape}",
+            rate(flops, median_ns, peak),
             flops / 1e9
         )
     };
@@ -567,11 +573,9 @@ fn in_us(m: Measurement) -> Measurement {
 /// proposer, once with the static-limit oracle (every branch grows: 21 x (1 + 3 + ... + 81)
 /// nodes) and once with the shield as oracle (its switching rule cuts branches).
 fn action_topic() -> Vec<Measurement> {
-    use crate::search::{search, SearchRequest, StaticLimitOracle, WorstCase};
-    use crate::shield::{Shield, ShieldConfig, ShieldState};
-    use crate::ssa::AgentProposer;
+    use crate::search::WorstCase;
+    use crate::shield::{Shield, ShieldConfig};
     use crate::training::ObsNormalizer;
-    use rand_core::SeedableRng;
     let _ftz = crate::nn::FlushToZero::new();
     let case = WorstCase::new();
     let shield = Shield::new(&case.env, &ShieldConfig::default()).expect("default shield");
@@ -601,49 +605,54 @@ fn action_topic() -> Vec<Measurement> {
             i += 1;
         },
     )));
+    out.extend(tree_measurements(&mut agent, &norm, &shield));
+    out
+}
+
+/// A proposer that times its inner proposer's calls and records each call's row count.
+struct TimedProposer<P> {
+    inner: P,
+    ns: u128,
+    rows: Vec<usize>,
+}
+
+impl<P: crate::search::Proposer> crate::search::Proposer for TimedProposer<P> {
+    fn propose<R: rand_core::Rng + ?Sized>(
+        &mut self,
+        states: &[crate::env::EnvState],
+        width: usize,
+        rng: &mut R,
+        out: &mut Vec<f64>,
+    ) {
+        let start = Instant::now();
+        self.inner.propose(states, width, rng, out);
+        self.ns += start.elapsed().as_nanos();
+        self.rows.push(states.len());
+    }
+}
+
+/// The `action` topic's tree lines: a triggered searching tree at its largest with the static-limit
+/// oracle (every branch grows) and with the shield as oracle, each followed by the share of its
+/// proposer calls; then the tree's batched forward passes alone (the same row counts, one call
+/// each), in GFLOP/s and as a fraction of the measured FMA peak.
+fn tree_measurements(
+    agent: &mut Sac,
+    norm: &crate::training::ObsNormalizer,
+    shield: &crate::shield::Shield,
+) -> Vec<Measurement> {
+    use crate::search::{search, SearchRequest, StaticLimitOracle, WorstCase};
+    use crate::shield::ShieldState;
+    use crate::ssa::AgentProposer;
+    use rand_core::SeedableRng;
+    let case = WorstCase::new();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let start = ShieldState {
         env: case.state,
         q: shield.monitor().initial(),
     };
-    let mut nodes = (0, 0);
-    let tree = |agent: &mut Sac, shielded: bool, rng: &mut rand_chacha::ChaCha8Rng| {
-        let a = f64::from(agent.greedy(&norm.observe(&case.state)));
-        black_box(shield.decide(&start, a).ok());
-        let mut proposer = AgentProposer {
-            agent,
-            norm,
-            cache: crate::nn::MlpCache::new(),
-        };
-        let outcome = if shielded {
-            let request = SearchRequest {
-                state: &case.state,
-                monitor: start.q,
-                candidates: &case.candidates,
-                t: case.t,
-                record: false,
-            };
-            search(
-                &case.env,
-                &case.config,
-                &shield,
-                &mut proposer,
-                rng,
-                &request,
-            )
-        } else {
-            let request = case.request();
-            search(
-                &case.env,
-                &case.config,
-                &StaticLimitOracle,
-                &mut proposer,
-                rng,
-                &request,
-            )
-        };
-        outcome.expect("the worst case has candidates").stats.nodes
-    };
+    let mut cache = crate::nn::MlpCache::new();
+    let mut out = Vec::new();
+    let mut level_rows = Vec::new();
     for (shielded, name) in [
         (
             false,
@@ -654,19 +663,102 @@ fn action_topic() -> Vec<Measurement> {
             "get action: actor + shield + tree (21 x 3^4, shield oracle)",
         ),
     ] {
+        let (mut nodes, mut proposer_ms) = (0, Vec::new());
         let mut m = in_us(measure_ns(name, 100, 1, || {
-            let n = tree(&mut agent, shielded, &mut rng);
-            if shielded {
-                nodes.1 = n;
+            let a = f64::from(agent.greedy(&norm.observe(&case.state)));
+            black_box(shield.decide(&start, a).ok());
+            let mut proposer = TimedProposer {
+                inner: AgentProposer {
+                    agent: &mut *agent,
+                    norm: *norm,
+                    cache: std::mem::take(&mut cache),
+                },
+                ns: 0,
+                rows: Vec::new(),
+            };
+            let outcome = if shielded {
+                let request = SearchRequest {
+                    state: &case.state,
+                    monitor: start.q,
+                    candidates: &case.candidates,
+                    t: case.t,
+                    record: false,
+                };
+                search(
+                    &case.env,
+                    &case.config,
+                    shield,
+                    &mut proposer,
+                    &mut rng,
+                    &request,
+                )
             } else {
-                nodes.0 = n;
+                let request = case.request();
+                search(
+                    &case.env,
+                    &case.config,
+                    &StaticLimitOracle,
+                    &mut proposer,
+                    &mut rng,
+                    &request,
+                )
+            };
+            nodes = outcome.expect("the worst case has candidates").stats.nodes;
+            proposer_ms.push(proposer.ns as f64 / 1e6);
+            if !shielded {
+                level_rows = proposer.rows;
             }
+            cache = proposer.inner.cache;
         }));
-        let n = if shielded { nodes.1 } else { nodes.0 };
-        m.name = format!("{name}, {n} nodes");
+        m.name = format!("{name}, {nodes} nodes");
+        let timed = proposer_ms.split_off(proposer_ms.len() - m.batches);
         out.push(m);
+        out.push(share_of_proposer(name, timed));
     }
+    out.push(level_forwards(agent, norm, &level_rows, fma_peak_gflops()));
     out
+}
+
+/// The proposer's share of each timed tree (observations, the batched forwards, sampling), in ms.
+fn share_of_proposer(name: &str, mut ms: Vec<f64>) -> Measurement {
+    ms.sort_by(f64::total_cmp);
+    Measurement {
+        name: format!("{name}: its proposer calls"),
+        unit: "ms",
+        median: quantile(&ms, 0.5),
+        p99: quantile(&ms, 0.99),
+        batches: ms.len(),
+        calls_per_batch: 1,
+        note: String::new(),
+    }
+}
+
+/// The full tree's forward passes alone: one batched policy forward per level with the level's
+/// row count (`rows`, recorded from the static-limit tree), timed together.
+fn level_forwards(
+    agent: &Sac,
+    norm: &crate::training::ObsNormalizer,
+    rows: &[usize],
+    peak: Option<f64>,
+) -> Measurement {
+    let state = crate::search::WorstCase::new().state;
+    let obs = norm.observe(&state);
+    let batches: Vec<ndarray::Array2<f32>> = rows
+        .iter()
+        .map(|&n| ndarray::Array2::from_shape_fn((n, OBS_DIM), |(r, c)| obs[c] + r as f32 * 1e-3))
+        .collect();
+    let mut cache = crate::nn::MlpCache::new();
+    let mut m = measure_ns("tree forward passes alone", 100, 1, || {
+        for b in &batches {
+            black_box(agent.greedy_batch(b.view(), &mut cache));
+        }
+    });
+    let total: usize = rows.iter().sum();
+    let flops = 2.0 * (spec_macs(OBS_DIM, &crate::agents::PAPER_HIDDEN, 2) * total) as f64;
+    let shapes: Vec<String> = rows.iter().map(usize::to_string).collect();
+    m.name = format!("{} ({} rows)", m.name, shapes.join(" + "));
+    m.note = format!("{}; {:.3} GFLOP", rate(flops, m.median, peak), flops / 1e9);
+    in_us(m)
 }
 
 #[cfg(test)]

@@ -529,6 +529,8 @@ pub fn run(
     let start = Instant::now();
     let mut training = Vec::with_capacity(config.training.episodes as usize);
     let mut total_steps = 0u64;
+    // The tree's activations, kept across steps: a fresh cache per search costs page faults.
+    let mut tree_cache = MlpCache::new();
     for episode in 0..config.training.episodes {
         if stop() {
             return Err(SsaError::Interrupted);
@@ -546,9 +548,11 @@ pub fn run(
             let mut proposer = AgentProposer {
                 agent: &mut *agent,
                 norm: lp.norm,
-                cache: MlpCache::new(),
+                cache: std::mem::take(&mut tree_cache),
             };
-            let choice = lp.protect(&mut proposer, &config.search, &s, proposed, total_steps)?;
+            let choice = lp.protect(&mut proposer, &config.search, &s, proposed, total_steps);
+            tree_cache = proposer.cache;
+            let choice = choice?;
             let get_action_s = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
             let checked = shield.check(&s, choice.executed)?;
