@@ -715,7 +715,8 @@ fn tree_measurements(
         out.push(m);
         out.push(share_of_proposer(name, timed));
     }
-    out.push(level_forwards(agent, norm, &level_rows, fma_peak_gflops()));
+    let obs = norm.observe(&case.state);
+    out.push(level_forwards(agent, &obs, &level_rows, fma_peak_gflops()));
     out
 }
 
@@ -734,15 +735,9 @@ fn share_of_proposer(name: &str, mut ms: Vec<f64>) -> Measurement {
 }
 
 /// The full tree's forward passes alone: one batched policy forward per level with the level's
-/// row count (`rows`, recorded from the static-limit tree), timed together.
-fn level_forwards(
-    agent: &Sac,
-    norm: &crate::training::ObsNormalizer,
-    rows: &[usize],
-    peak: Option<f64>,
-) -> Measurement {
-    let state = crate::search::WorstCase::new().state;
-    let obs = norm.observe(&state);
+/// row count (`rows`, recorded from the static-limit tree), timed together; the rows are `obs`
+/// (the tree's root observation) slightly perturbed.
+fn level_forwards(agent: &Sac, obs: &[f32], rows: &[usize], peak: Option<f64>) -> Measurement {
     let batches: Vec<ndarray::Array2<f32>> = rows
         .iter()
         .map(|&n| ndarray::Array2::from_shape_fn((n, OBS_DIM), |(r, c)| obs[c] + r as f32 * 1e-3))

@@ -347,6 +347,36 @@ impl RefinementRow {
     }
 }
 
+/// One line: section, variant, refinement, time limit, both solutions' energies and running
+/// times, the change in % of net and of traction energy, and `ok` / `OVER` for the criterion.
+impl std::fmt::Display for RefinementRow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (b, r) = (&self.base, &self.refined);
+        write!(
+            f,
+            "{} {} {} T={:.3} s base net={:.4} kWh traction={:.4} kWh ({:.3} s) refined net={:.4} \
+             kWh traction={:.4} kWh ({:.3} s) change={:+.3} % of net, {:+.3} % of traction {}",
+            b.section,
+            b.variant.as_str(),
+            self.refinement.as_str(),
+            b.time_limit_s.unwrap_or(f64::NAN),
+            b.energy_net_kwh(),
+            b.energy_traction_kwh(),
+            b.running_time_s(),
+            r.energy_net_kwh(),
+            r.energy_traction_kwh(),
+            r.running_time_s(),
+            self.percent_of_net(),
+            self.percent_of_traction(),
+            if self.within_one_percent() {
+                "ok"
+            } else {
+                "OVER"
+            }
+        )
+    }
+}
+
 /// The grid refinement study of one section: both variants under `config.time` on `config`'s
 /// grids, and again with each [`Refinement`]: one row per refinement and variant.
 pub fn refinement_study(
@@ -1189,21 +1219,8 @@ mod tests {
         let section = line.section(id).unwrap();
         let config = OptimalConfig::default();
         for row in refinement_study(section, line.vehicle(), &config).unwrap() {
+            println!("{row}");
             let (b, f) = (&row.base, &row.refined);
-            println!(
-                "{id} {} {}: base net {:.4} kWh traction {:.4} kWh ({:.3} s), refined net {:.4} kWh \
-                 traction {:.4} kWh ({:.3} s): {:+.3} % of net, {:+.3} % of traction",
-                b.variant.as_str(),
-                row.refinement.as_str(),
-                b.energy_net_kwh(),
-                b.energy_traction_kwh(),
-                b.running_time_s(),
-                f.energy_net_kwh(),
-                f.energy_traction_kwh(),
-                f.running_time_s(),
-                row.percent_of_net(),
-                row.percent_of_traction()
-            );
             for sol in [b, f] {
                 let slack_s = sol.time_limit_s.unwrap() - sol.running_time_s();
                 assert!(

@@ -531,6 +531,7 @@ pub fn run(
     let mut total_steps = 0u64;
     // The tree's activations, kept across steps: a fresh cache per search costs page faults.
     let mut tree_cache = MlpCache::new();
+    let mut last_check = None;
     for episode in 0..config.training.episodes {
         if stop() {
             return Err(SsaError::Interrupted);
@@ -623,13 +624,17 @@ pub fn run(
             if check.deploy {
                 result.deployed = PolicyKind::MuHat;
             }
+            last_check = Some(check);
         }
         training.push(result);
         progress(u64::from(episode) + 1);
     }
     let training_wall_s = start.elapsed().as_secs_f64();
-    let imitation = (variant == Variant::Ssa)
-        .then(|| check_deployment(&mut mu_hat, &*agent, &d_hat, &config.imitation));
+    // Nothing changes after the last episode's check: it is the end-of-training check.
+    let imitation = (variant == Variant::Ssa).then(|| {
+        last_check
+            .unwrap_or_else(|| check_deployment(&mut mu_hat, &*agent, &d_hat, &config.imitation))
+    });
     let imitation_deployed = imitation.as_ref().is_some_and(|c| c.deploy);
     let start = Instant::now();
     let mut execution = Vec::with_capacity(config.execution_episodes as usize);

@@ -198,7 +198,7 @@ fn refinement(
         .par_iter()
         .map(|section| -> anyhow::Result<Vec<String>> {
             let study = refinement_study(section, vehicle, config)?;
-            let mut lines: Vec<String> = study.iter().map(refinement_line).collect();
+            let mut lines: Vec<String> = study.iter().map(RefinementRow::to_string).collect();
             for row in study.iter().filter(|r| r.refinement == Refinement::Distance) {
                 let (dt_s, dnet_kwh) =
                     distance_model_shift(section, vehicle, config, &row.base)?;
@@ -220,24 +220,4 @@ fn refinement(
         start.elapsed().as_secs_f64()
     );
     Ok(ExitCode::SUCCESS)
-}
-
-fn refinement_line(row: &RefinementRow) -> String {
-    let (b, f) = (&row.base, &row.refined);
-    format!(
-        "{} {} {} T={:.3} s base net={:.4} kWh traction={:.4} kWh ({:.3} s) refined net={:.4} kWh traction={:.4} kWh ({:.3} s) change={:+.3} % of net, {:+.3} % of traction {}",
-        b.section,
-        b.variant.as_str(),
-        row.refinement.as_str(),
-        b.time_limit_s.unwrap_or(f64::NAN),
-        b.energy_net_kwh(),
-        b.energy_traction_kwh(),
-        b.running_time_s(),
-        f.energy_net_kwh(),
-        f.energy_traction_kwh(),
-        f.running_time_s(),
-        row.percent_of_net(),
-        row.percent_of_traction(),
-        if row.within_one_percent() { "ok" } else { "OVER" }
-    )
 }

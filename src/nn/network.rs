@@ -186,7 +186,7 @@ pub enum Backend {
 }
 
 impl Backend {
-    pub const NAMES: [&'static str; 3] = ["ndarray", "tch-cpu", "tch-cuda"];
+    pub const ALL: [Backend; 3] = [Backend::Ndarray, Backend::TchCpu, Backend::TchCuda];
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -198,16 +198,12 @@ impl Backend {
 
     /// The backend named `name`, if this build and machine can run it (else why not).
     pub fn parse(name: &str) -> Result<Backend, String> {
-        let backend = match name {
-            "ndarray" => Backend::Ndarray,
-            "tch-cpu" => Backend::TchCpu,
-            "tch-cuda" => Backend::TchCuda,
-            other => {
-                return Err(format!(
-                    "unknown backend `{other}` (one of: {})",
-                    Backend::NAMES.join(", ")
-                ))
-            }
+        let Some(backend) = Backend::ALL.into_iter().find(|b| b.as_str() == name) else {
+            let names: Vec<&str> = Backend::ALL.iter().map(|b| b.as_str()).collect();
+            return Err(format!(
+                "unknown backend `{name}` (one of: {})",
+                names.join(", ")
+            ));
         };
         backend.available().map(|()| backend)
     }
