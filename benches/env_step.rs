@@ -3,9 +3,9 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use ssa_drl::bench::action_stream;
-use ssa_drl::env::{EnvConfig, TrainEnv};
-use ssa_drl::line::Line;
+use ssa_drl::fixtures::action_stream;
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
+use ssa_drl::sim::line::Line;
 
 fn env_step(c: &mut Criterion) {
     let line = Line::shipped();

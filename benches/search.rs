@@ -7,17 +7,20 @@ use std::hint::black_box;
 use criterion::{criterion_group, criterion_main, Criterion};
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
-use ssa_drl::search::{search, StaticLimitOracle, UniformProposer, WorstCase};
+use ssa_drl::fixtures::WorstCase;
+use ssa_drl::ssa::searching_tree::{
+    search, SearchConfig, SearchRequest, StaticLimitOracle, UniformProposer,
+};
 
 fn worst_case_tree(c: &mut Criterion) {
     let w = WorstCase::new();
-    let request = w.request();
+    let request = SearchRequest::new(&w.state, (), &w.candidates, w.t);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     c.bench_function("search tree 21x3^4 up-4 uniform proposer", |b| {
         b.iter(|| {
             let out = search(
                 &w.env,
-                &w.config,
+                &SearchConfig::default(),
                 &StaticLimitOracle,
                 &mut UniformProposer,
                 &mut rng,

@@ -3,10 +3,11 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use ssa_drl::bench::{action_stream, shielded_states};
-use ssa_drl::env::{EnvConfig, TrainEnv};
-use ssa_drl::line::Line;
+use ssa_drl::fixtures::action_stream;
+use ssa_drl::shield::audit::shielded_states;
 use ssa_drl::shield::{Shield, ShieldConfig};
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
+use ssa_drl::sim::line::Line;
 
 fn shield(c: &mut Criterion) {
     let line = Line::shipped();

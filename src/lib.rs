@@ -3,29 +3,36 @@
 //! (SSA-DRL: a post-posed LTL Shield, a safe-action Searching tree and an Additional actor around
 //! a DRL agent).
 //!
-//! The data flow follows the paper's Fig. 2: [`line`] and [`vehicle`] describe the track and the
-//! train, [`env`] turns them into the distance-stepped MDP with the [`reward`] of section III.D,
-//! [`episode`] drives it. [`reference`] holds what needs no learning (minimum running time,
-//! schedule feasibility), [`policy`] fixed driving policies, [`results`] and [`trajectory`] the
-//! Parquet outputs, [`bench`] the user-facing benchmarks. See ARCHITECTURE.md for the map.
+//! The modules follow the paper's Fig. 2, lowest layer first; a module imports only the ones
+//! above it in this list (`tests/layers.rs` checks it):
+//! - [`sim`]: the line, the train and the distance-stepped MDP (section III.D);
+//! - [`fixtures`]: deterministic action streams and the searching tree's largest case, shared
+//!   by audits, tests and benchmarks;
+//! - [`shield`]: the post-posed LTL shield (section III.A);
+//! - [`nn`]: the networks (knows nothing of trains or RL);
+//! - [`baselines`]: fixed policies and the optimal-control DP;
+//! - [`agents`]: DDPG and SAC (section III.D, `table2`);
+//! - [`ssa`]: Algorithm 2, with the searching tree (Algorithm 1) and the additional actor;
+//! - [`results`]: the Parquet tables and the only writer of result files;
+//! - [`pipeline`]: declarative experiments fanned across rayon workers;
+//! - [`bench`]: the user-facing benchmarks.
+//!
+//! See ARCHITECTURE.md for the map and the invariants.
+
+pub mod sim;
+
+pub mod fixtures;
+
+pub mod nn;
+pub mod shield;
 
 pub mod agents;
-pub mod bench;
-pub mod env;
-pub mod episode;
-pub mod imitation;
-pub mod line;
-pub mod nn;
-pub mod optimal;
-pub mod pipeline;
-pub mod policy;
-pub mod reference;
-pub mod results;
-pub mod reward;
-pub mod search;
-pub mod shield;
+pub mod baselines;
+
 pub mod ssa;
-pub mod training;
-pub mod trajectory;
-pub mod units;
-pub mod vehicle;
+
+pub mod results;
+
+pub mod pipeline;
+
+pub mod bench;

@@ -1,16 +1,14 @@
 //! Evidence that the agents learn: a 1-D point mass with a known optimum that DDPG and SAC both
-//! solve within a bounded number of updates, and an unshielded DDPG run on a train section that
-//! learns to stop at the station. Small networks and larger learning rates keep these fast in the
-//! dev profile; the paper's settings stay the defaults. Fixed seeds, generous thresholds.
+//! solve within a bounded number of updates. Small networks and larger learning rates keep these
+//! fast in the dev profile; the paper's settings stay the defaults. Fixed seeds, generous
+//! thresholds. Learning on the train sections, through Algorithm 2 itself, is
+//! `tests/ssa_evidence.rs`.
 
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 use ssa_drl::agents::{
     Agent, Ddpg, DdpgConfig, Experience, NoiseConfig, Sac, SacConfig, Temperature,
 };
-use ssa_drl::env::{EnvConfig, TrainEnv};
-use ssa_drl::line::Line;
-use ssa_drl::training::{evaluate, train, TrainingConfig, Unshielded};
 
 /// Point mass on a line: `x' = x + 0.25 a`, reward `-x'^2`, 8 steps. The optimum drives to 0 as
 /// fast as the action bound allows: `a = clamp(-4 x, -1, 1)`.
@@ -103,60 +101,4 @@ fn sac_solves_the_point_mass() {
     let mut agent = Sac::new(config, 1, 7).unwrap();
     let results = solve_point_mass(&mut agent, 300);
     assert_near_optimal("sac", &results);
-}
-
-fn section_env(id: &str) -> TrainEnv {
-    let line = Line::shipped();
-    TrainEnv::new(
-        line.section(id).unwrap(),
-        line.vehicle(),
-        &EnvConfig::default(),
-    )
-    .unwrap()
-}
-
-/// Unshielded DDPG on down-4 (54 steps): from an untrained actor that crawls (about twice the
-/// schedule), it learns to run the section within the paper's 30 s margin of the schedule at a
-/// fraction of the initial cost. The reward (eqs. 13-16) has no term for stopping exactly, so the
-/// unshielded agent may still arrive moving (counted as overspeed): that is the shield's job.
-#[test]
-fn unshielded_ddpg_learns_to_run_a_section_on_time() {
-    let env = section_env("down-4");
-    let config = DdpgConfig {
-        hidden: vec![64, 64],
-        actor_lr: 1e-3,
-        critic_lr: 1e-3,
-        batch_size: 64,
-        noise: NoiseConfig::Gaussian { lambda: 0.3 },
-        ..DdpgConfig::default()
-    };
-    let mut agent = Ddpg::new(config, 3, 3).unwrap();
-    let before = evaluate(&agent, &env).unwrap().summary;
-    let training = TrainingConfig {
-        episodes: 120,
-        warmup_steps: 500,
-        update_every: 1, // more updates per step than t_up = 5, to keep the test short
-        reward_scale: 0.01,
-    };
-    let records = train(&mut agent, &env, &training, &mut Unshielded).unwrap();
-    assert_eq!(records.len(), 120);
-    assert_eq!(records.last().unwrap().updates, 120 * 54 - 500);
-    assert!(records.iter().all(|r| r.interventions == 0));
-    let after = evaluate(&agent, &env).unwrap().summary;
-    let schedule = env.scheduled_time_s();
-    assert!(
-        before.running_time_s > schedule + 60.0,
-        "untrained: {before:?}"
-    );
-    assert!(
-        (after.running_time_s - schedule).abs() <= 30.0,
-        "trained running time {} s vs schedule {schedule} s",
-        after.running_time_s
-    );
-    assert!(
-        after.return_ > 0.3 * before.return_,
-        "return {} (untrained {})",
-        after.return_,
-        before.return_
-    );
 }

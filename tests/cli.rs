@@ -123,9 +123,10 @@ fn simulate_switching_profile_and_unknown_section() {
 fn unknown_bench_topic_is_an_error() {
     let out = ssa_drl(&["bench", "warp"]);
     assert!(!out.status.success());
-    assert!(String::from_utf8(out.stderr)
-        .unwrap()
-        .contains("topics: env"));
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    for topic in ["env", "shield", "optimal", "nn", "action"] {
+        assert!(stderr.contains(topic), "{topic}: {stderr}");
+    }
 }
 
 #[test]

@@ -5,9 +5,9 @@ mod common;
 
 use common::flat_line;
 use proptest::prelude::*;
-use ssa_drl::env::{EnvConfig, EnvState, Mode, TrainEnv};
-use ssa_drl::episode::run_episode;
-use ssa_drl::line::Line;
+use ssa_drl::sim::env::{EnvConfig, EnvState, Mode, TrainEnv};
+use ssa_drl::sim::episode::run_episode;
+use ssa_drl::sim::line::Line;
 
 fn flat_env(length_m: f64, limit_kmh: f64, dx_m: f64) -> TrainEnv {
     let line = flat_line(length_m, limit_kmh, dx_m);

@@ -13,8 +13,8 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::{Float64Type, Int32Type, UInt32Type};
 use arrow_array::RecordBatch;
 use pipeline_support::*;
-use ssa_drl::env::{EnvConfig, TrainEnv};
-use ssa_drl::line::Line;
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
+use ssa_drl::sim::line::Line;
 use ssa_drl_report::inspect;
 
 /// Coarse distance steps keep the dev-build tests short (the shield and tree work at any dx).

@@ -6,7 +6,7 @@ mod common;
 use std::path::Path;
 
 use common::{shipped_with, SHIPPED};
-use ssa_drl::line::Line;
+use ssa_drl::sim::line::Line;
 
 fn rejection(text: &str) -> String {
     match Line::parse(text, Path::new("bad-line.toml")) {

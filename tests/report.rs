@@ -111,7 +111,7 @@ fn quick_pipeline_run_ends_with_its_report() {
     assert_eq!(times.len(), 5);
     let tables = results.join("tables");
     let row = csv_row(&tables.join("table4.csv"), &["4", "Up"]);
-    let line = ssa_drl::line::Line::shipped();
+    let line = ssa_drl::sim::line::Line::shipped();
     let up4 = line.section("up-4").unwrap();
     assert_eq!(
         get(&row, "Time (s)"),
@@ -127,7 +127,7 @@ fn quick_pipeline_run_ends_with_its_report() {
         cell_text.starts_with(&format!("{:.2} ± ", mean(&energies))),
         "{cell_text}"
     );
-    let min_time = ssa_drl::reference::schedule_check(up4, line.vehicle()).min_running_time_s;
+    let min_time = ssa_drl::sim::reference::schedule_check(up4, line.vehicle()).min_running_time_s;
     assert_eq!(get(&row, "Minimum time (s)"), format!("{min_time:.2}"));
     let cells = fs::read_to_string(tables.join("cells.csv")).unwrap();
     assert_eq!(

@@ -5,13 +5,13 @@
 use std::sync::OnceLock;
 
 use proptest::prelude::*;
-use ssa_drl::bench::action_stream;
-use ssa_drl::env::{EnvConfig, TrainEnv};
-use ssa_drl::line::Line;
+use ssa_drl::fixtures::action_stream;
 use ssa_drl::shield::audit::{audit_section, drive, AuditConfig, SectionAudit, Source};
 use ssa_drl::shield::game::GridGame;
 use ssa_drl::shield::ltl::{holds_on_prefix, Labels, Spec, N_LETTERS};
 use ssa_drl::shield::{Monitor, MonitorState, Shield, ShieldConfig};
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
+use ssa_drl::sim::line::Line;
 
 /// The shipped line and the default shield of each of its sections, built once.
 fn shields() -> &'static (Line, Vec<Shield>) {

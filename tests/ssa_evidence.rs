@@ -18,11 +18,11 @@
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 use ssa_drl::agents::{Agent, Ddpg, DdpgConfig, Sac, SacConfig};
-use ssa_drl::env::{EnvConfig, TrainEnv};
-use ssa_drl::line::Line;
 use ssa_drl::shield::{Shield, ShieldConfig};
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
+use ssa_drl::sim::line::Line;
+use ssa_drl::ssa::training::TrainingConfig;
 use ssa_drl::ssa::{run, PolicyKind, SsaConfig, SsaRun, Variant};
-use ssa_drl::training::TrainingConfig;
 
 const HIDDEN: [usize; 2] = [64, 64];
 const SEED: u64 = 6;

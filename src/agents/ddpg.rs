@@ -488,23 +488,21 @@ mod tests {
     }
 
     #[test]
-    fn checkpoint_round_trips_through_a_file() {
+    fn checkpoint_round_trips_through_its_bytes() {
         let mut a = Ddpg::new(small(), 3, 1).unwrap();
         let b = random_batch(8, 3, 4);
         for r in 0..8 {
             a.remember(&b.experience(r));
         }
         a.update();
-        let dir = std::env::temp_dir().join(format!("ssa-drl-ddpg-ckpt-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("agent.safetensors");
-        a.checkpoint().save(&path).unwrap();
+        let bytes = a.checkpoint().to_bytes().unwrap();
         let mut fresh = Ddpg::new(small(), 3, 99).unwrap();
-        fresh.restore(&TensorStore::load(&path).unwrap()).unwrap();
+        fresh
+            .restore(&TensorStore::from_bytes(&bytes).unwrap())
+            .unwrap();
         assert_eq!(fresh.nets, a.nets);
         assert_eq!(fresh.actor_opt, a.actor_opt);
         assert_eq!(fresh.critic_opt, a.critic_opt);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! plus the FIFO replay buffer ([`replay`]) and DDPG's exploration noise ([`noise`], eqs. 7-8).
 //!
 //! Agents see a normalised observation vector of `obs_dim` f32s and emit one action in [-1, 1]
-//! (eq. 18). They know nothing about trains: [`crate::training`] turns an `EnvState` into the
+//! (eq. 18). They know nothing about trains: [`crate::ssa::training`] turns an `EnvState` into the
 //! observation and runs the off-policy loop. Every agent owns its seeded `ChaCha8Rng`, so the same
 //! seed gives bit-identical weights after N updates whatever other threads do.
 //!

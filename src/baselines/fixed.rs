@@ -11,10 +11,10 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::env::{EnvState, TrainEnv};
-use crate::line::Section;
-use crate::reference::BrakingEnvelope;
-use crate::vehicle::Vehicle;
+use crate::sim::env::{EnvState, TrainEnv};
+use crate::sim::line::Section;
+use crate::sim::reference::BrakingEnvelope;
+use crate::sim::vehicle::Vehicle;
 
 /// Share of the full brake the fixed policies plan with.
 const PLANNING_BRAKE_SHARE: f64 = 0.9;

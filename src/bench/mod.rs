@@ -6,9 +6,12 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use crate::agents::{Agent, Ddpg, DdpgConfig, Experience, Sac, SacConfig};
-use crate::env::{EnvConfig, TrainEnv};
-use crate::line::Line;
+use crate::fixtures::action_stream;
 use crate::nn::MlpSpec;
+use crate::shield::audit::shielded_states;
+use crate::sim::env::{EnvConfig, TrainEnv};
+use crate::sim::line::Line;
+use crate::ssa::training::OBS_DIM;
 
 /// A timing distribution of one operation.
 #[derive(Debug, Clone, PartialEq)]
@@ -79,34 +82,30 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank - 1]
 }
 
-/// The benchmark topics.
-pub const TOPICS: &[&str] = &["env", "shield", "optimal", "nn", "action"];
-
-/// Runs one topic and returns its measurements, or `None` for an unknown topic.
-pub fn run_topic(topic: &str) -> Option<Vec<Measurement>> {
-    match topic {
-        "env" => Some(env_topic()),
-        "optimal" => Some(optimal_topic()),
-        "nn" => Some(nn_topic()),
-        "shield" => Some(shield_topic()),
-        "action" => Some(action_topic()),
-        _ => None,
-    }
+/// What `ssa-drl bench` measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Topic {
+    /// One environment step (random actions).
+    Env,
+    /// One shield check, `A'` over 21 levels, `lambda_S`.
+    Shield,
+    /// One optimal-control DP solve.
+    Optimal,
+    /// One DDPG / SAC update, the batch-1 actor forward.
+    Nn,
+    /// Get-action latency: actor, + shield, + the largest searching tree.
+    Action,
 }
 
-/// A deterministic stream of actions in [-1, 1] (SplitMix64), so every run times the same work.
-pub fn action_stream(seed: u64, len: usize) -> Vec<f64> {
-    let mut x = seed;
-    (0..len)
-        .map(|_| {
-            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = x;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^= z >> 31;
-            (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        })
-        .collect()
+/// Runs one topic and returns its measurements.
+pub fn run_topic(topic: Topic) -> Vec<Measurement> {
+    match topic {
+        Topic::Env => env_topic(),
+        Topic::Optimal => optimal_topic(),
+        Topic::Nn => nn_topic(),
+        Topic::Shield => shield_topic(),
+        Topic::Action => action_topic(),
+    }
 }
 
 /// Topic `env`: one environment step (random actions, episodes restarted as they end).
@@ -141,9 +140,6 @@ fn env_topic() -> Vec<Measurement> {
         })
         .collect()
 }
-
-/// Observation width of the train agents (loc, vel, time).
-const OBS_DIM: usize = 3;
 
 /// A DDPG or SAC agent with the paper's networks and a replay buffer of `n` deterministic random
 /// transitions, ready to be timed.
@@ -458,7 +454,7 @@ fn tch_nn_measurements(device: tch::Device, label: &str) -> Vec<Measurement> {
 /// Topic `optimal`: one DP solve (transition table + bisection) of a section at its scheduled
 /// time, per variant, in milliseconds.
 fn optimal_topic() -> Vec<Measurement> {
-    use crate::optimal::{solve, OptimalConfig, Variant};
+    use crate::baselines::optimal::{solve, OptimalConfig, Variant};
     let line = Line::shipped();
     let mut out = Vec::new();
     for id in ["down-4", "up-3"] {
@@ -483,29 +479,6 @@ fn optimal_topic() -> Vec<Measurement> {
         }
     }
     out
-}
-
-/// States a shielded run with random actions visits on `section` (the shield's working set).
-pub fn shielded_states(
-    shield: &crate::shield::Shield,
-    seed: u64,
-) -> Vec<crate::shield::ShieldState> {
-    let n = shield.env().n_steps() as usize;
-    let actions = action_stream(seed, n);
-    let mut s = shield.initial_state();
-    let mut states = Vec::with_capacity(n);
-    for &a in &actions {
-        if s.env.done {
-            break;
-        }
-        states.push(s);
-        s = shield
-            .decide(&s, a)
-            .expect("the default shield is never stuck inside W")
-            .checked
-            .next;
-    }
-    states
 }
 
 /// Topic `shield`: one action's check, `A'` over the 21-level grid, and `lambda_S`, on the
@@ -569,18 +542,18 @@ fn in_us(m: Measurement) -> Measurement {
 /// Topic `action`: get-action latency with the paper's SAC actor (4 x 256, untrained: the cost
 /// does not depend on the weights) on `up-4`: the actor alone, the actor behind the shield
 /// (`lambda_S` on the greedy action), and a triggered searching tree at its largest (21
-/// candidates, width 3, depth 4 = t_up - 1; [`crate::search::WorstCase`]) with the real actor as
+/// candidates, width 3, depth 4 = t_up - 1; [`crate::fixtures::WorstCase`]) with the real actor as
 /// proposer, once with the static-limit oracle (every branch grows: 21 x (1 + 3 + ... + 81)
 /// nodes) and once with the shield as oracle (its switching rule cuts branches).
 fn action_topic() -> Vec<Measurement> {
-    use crate::search::WorstCase;
+    use crate::fixtures::WorstCase;
     use crate::shield::{Shield, ShieldConfig};
-    use crate::training::ObsNormalizer;
+    use crate::ssa::training::ObsNormalizer;
     let _ftz = crate::nn::FlushToZero::new();
     let case = WorstCase::new();
     let shield = Shield::new(&case.env, &ShieldConfig::default()).expect("default shield");
     let norm = ObsNormalizer::new(&case.env);
-    let mut agent = Sac::new(SacConfig::default(), 3, 1).expect("default SAC");
+    let mut agent = Sac::new(SacConfig::default(), OBS_DIM, 1).expect("default SAC");
     let states = shielded_states(&shield, 11);
     let mut out = Vec::new();
     let mut i = 0usize;
@@ -616,10 +589,12 @@ struct TimedProposer<P> {
     rows: Vec<usize>,
 }
 
-impl<P: crate::search::Proposer> crate::search::Proposer for TimedProposer<P> {
+impl<P: crate::ssa::searching_tree::Proposer> crate::ssa::searching_tree::Proposer
+    for TimedProposer<P>
+{
     fn propose<R: rand_core::Rng + ?Sized>(
         &mut self,
-        states: &[crate::env::EnvState],
+        states: &[crate::sim::env::EnvState],
         width: usize,
         rng: &mut R,
         out: &mut Vec<f64>,
@@ -637,11 +612,12 @@ impl<P: crate::search::Proposer> crate::search::Proposer for TimedProposer<P> {
 /// each), in GFLOP/s and as a fraction of the measured FMA peak.
 fn tree_measurements(
     agent: &mut Sac,
-    norm: &crate::training::ObsNormalizer,
+    norm: &crate::ssa::training::ObsNormalizer,
     shield: &crate::shield::Shield,
 ) -> Vec<Measurement> {
-    use crate::search::{search, SearchRequest, StaticLimitOracle, WorstCase};
+    use crate::fixtures::WorstCase;
     use crate::shield::ShieldState;
+    use crate::ssa::searching_tree::{search, SearchConfig, SearchRequest, StaticLimitOracle};
     use crate::ssa::AgentProposer;
     use rand_core::SeedableRng;
     let case = WorstCase::new();
@@ -677,26 +653,20 @@ fn tree_measurements(
                 rows: Vec::new(),
             };
             let outcome = if shielded {
-                let request = SearchRequest {
-                    state: &case.state,
-                    monitor: start.q,
-                    candidates: &case.candidates,
-                    t: case.t,
-                    record: false,
-                };
+                let request = SearchRequest::new(&case.state, start.q, &case.candidates, case.t);
                 search(
                     &case.env,
-                    &case.config,
+                    &SearchConfig::default(),
                     shield,
                     &mut proposer,
                     &mut rng,
                     &request,
                 )
             } else {
-                let request = case.request();
+                let request = SearchRequest::new(&case.state, (), &case.candidates, case.t);
                 search(
                     &case.env,
-                    &case.config,
+                    &SearchConfig::default(),
                     &StaticLimitOracle,
                     &mut proposer,
                     &mut rng,
@@ -775,12 +745,5 @@ mod tests {
         assert!((0.95e9..1.1e9).contains(&d), "{d}");
         let s = sac_update_flops(3, &[256; 4], 256);
         assert!((1.5e9..2.0e9).contains(&s), "{s}");
-    }
-
-    #[test]
-    fn action_stream_is_deterministic_and_in_range() {
-        let a = action_stream(1, 1000);
-        assert_eq!(a, action_stream(1, 1000));
-        assert!(a.iter().all(|x| (-1.0..1.0).contains(x)));
     }
 }

@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use clap::Subcommand;
-use ssa_drl::reference::schedule_check;
+use ssa_drl::sim::reference::schedule_check;
 
 use super::LineArg;
 

@@ -47,10 +47,11 @@ enum Command {
     },
     /// Rebuild the paper's tables and figures from a pipeline's Parquet results.
     Report(report::ReportArgs),
-    /// Micro-benchmarks: median and p99 per measurement (topics: env, shield, optimal, nn).
+    /// Micro-benchmarks: median and p99 per measurement.
     Bench {
         /// What to measure.
-        topic: String,
+        #[arg(value_enum)]
+        topic: ssa_drl::bench::Topic,
     },
 }
 
@@ -63,10 +64,10 @@ pub struct LineArg {
 }
 
 impl LineArg {
-    pub fn load(&self) -> anyhow::Result<ssa_drl::line::Line> {
+    pub fn load(&self) -> anyhow::Result<ssa_drl::sim::line::Line> {
         Ok(match &self.line {
-            Some(path) => ssa_drl::line::Line::load(path)?,
-            None => ssa_drl::line::Line::shipped(),
+            Some(path) => ssa_drl::sim::line::Line::load(path)?,
+            None => ssa_drl::sim::line::Line::shipped(),
         })
     }
 }
@@ -91,18 +92,12 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Plan(args) => plan::run(args),
         Command::Shield { command } => shield::run(command),
         Command::Report(args) => report::run(args),
-        Command::Bench { topic } => bench(&topic),
+        Command::Bench { topic } => bench(topic),
     }
 }
 
-fn bench(topic: &str) -> anyhow::Result<ExitCode> {
-    let Some(measurements) = ssa_drl::bench::run_topic(topic) else {
-        anyhow::bail!(
-            "unknown bench topic `{topic}` (topics: {})",
-            ssa_drl::bench::TOPICS.join(", ")
-        );
-    };
-    for m in measurements {
+fn bench(topic: ssa_drl::bench::Topic) -> anyhow::Result<ExitCode> {
+    for m in ssa_drl::bench::run_topic(topic) {
         println!("{m}");
     }
     Ok(ExitCode::SUCCESS)

@@ -7,14 +7,14 @@ use std::time::Instant;
 
 use anyhow::Context;
 use rayon::prelude::*;
-use ssa_drl::env::EnvConfig;
-use ssa_drl::line::Section;
-use ssa_drl::optimal::{
+use ssa_drl::baselines::optimal::{
     distance_model_shift, refinement_study, OptimalConfig, OptimalSolution, Refinement,
     RefinementRow, Solver, TimeLimit, Variant,
 };
+use ssa_drl::results::trajectory::trajectory_batch;
 use ssa_drl::results::write_parquet_atomic;
-use ssa_drl::trajectory::trajectory_batch;
+use ssa_drl::sim::env::EnvConfig;
+use ssa_drl::sim::line::Section;
 
 use super::LineArg;
 
@@ -147,7 +147,7 @@ fn print_line(s: &OptimalSolution) {
 fn write_trajectory(
     out: &std::path::Path,
     solution: &OptimalSolution,
-    line: &ssa_drl::line::Line,
+    line: &ssa_drl::sim::line::Line,
     config: &OptimalConfig,
 ) -> anyhow::Result<()> {
     let policy = solution.variant.policy_name();
@@ -190,7 +190,7 @@ fn write_trajectory(
 /// change under the latter for the base profile's actions.
 fn refinement(
     sections: &[&Section],
-    vehicle: &ssa_drl::vehicle::Vehicle,
+    vehicle: &ssa_drl::sim::vehicle::Vehicle,
     config: &OptimalConfig,
 ) -> anyhow::Result<ExitCode> {
     let start = Instant::now();

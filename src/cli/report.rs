@@ -6,8 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use ssa_drl::line::Line;
-use ssa_drl::reference::schedule_check;
+use ssa_drl::sim::line::Line;
+use ssa_drl::sim::reference::schedule_check;
 use ssa_drl_report::{Options, SectionRef};
 
 #[derive(Debug, clap::Args)]

@@ -4,9 +4,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use ssa_drl::env::{EnvConfig, TrainEnv};
 use ssa_drl::shield::audit::{audit_section, AuditConfig, SectionAudit};
 use ssa_drl::shield::{Shield, ShieldConfig};
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
 
 use super::LineArg;
 

@@ -4,11 +4,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use ssa_drl::env::{EnvConfig, TrainEnv};
-use ssa_drl::episode::run_episode;
-use ssa_drl::policy::{FixedController, FixedPolicy};
+use ssa_drl::baselines::fixed::{FixedController, FixedPolicy};
+use ssa_drl::results::trajectory::trajectory_batch;
 use ssa_drl::results::write_parquet_atomic;
-use ssa_drl::trajectory::trajectory_batch;
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
+use ssa_drl::sim::episode::run_episode;
 
 use super::LineArg;
 

@@ -13,12 +13,11 @@
 //! shape against the network it restores into.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use safetensors::tensor::Dtype;
 use safetensors::SafeTensors;
 
-use super::{Adam, Mlp, NnError};
+use super::{Adam, Mlp};
 
 /// An in-memory checkpoint: tensors by name and metadata.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -178,34 +177,6 @@ impl TensorStore {
             store.metadata = meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
         }
         Ok(store)
-    }
-
-    /// Writes the file atomically (a temporary file renamed over `path`).
-    pub fn save(&self, path: &Path) -> Result<(), NnError> {
-        let name = path.display().to_string();
-        let bytes = self.to_bytes().map_err(|problem| NnError::Format {
-            path: name.clone(),
-            problem,
-        })?;
-        let tmp = path.with_extension("safetensors.tmp");
-        let io = |source| NnError::Io {
-            path: name.clone(),
-            source,
-        };
-        std::fs::write(&tmp, bytes).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)
-    }
-
-    pub fn load(path: &Path) -> Result<TensorStore, NnError> {
-        let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| NnError::Io {
-            path: name.clone(),
-            source,
-        })?;
-        TensorStore::from_bytes(&bytes).map_err(|problem| NnError::Format {
-            path: name,
-            problem,
-        })
     }
 }
 

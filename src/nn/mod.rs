@@ -94,18 +94,6 @@ impl Drop for FlushToZero {
     }
 }
 
-/// Errors of the network layer (checkpoints).
-#[derive(Debug, thiserror::Error)]
-pub enum NnError {
-    #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}: {problem}")]
-    Format { path: String, problem: String },
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

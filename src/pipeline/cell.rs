@@ -18,8 +18,8 @@ use super::experiments::ExperimentParams;
 use super::hyper::CellHyper;
 use super::spec::{hex, Algo, Experiment, Variant};
 use super::PipelineError;
-use crate::env::EnvConfig;
 use crate::results::write_text_atomic;
+use crate::sim::env::EnvConfig;
 
 /// The crate version that goes into every key ("code changed" when it moves).
 pub const CODE_VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -242,7 +242,7 @@ fn success_key(dir: &Path) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::FixedPolicy;
+    use crate::baselines::fixed::FixedPolicy;
 
     fn config() -> CellConfig {
         CellConfig {
@@ -280,7 +280,7 @@ mod tests {
         let mut c = config();
         c.env.dx_m = Some(20.0);
         c.env.max_steps = Some(50);
-        c.env.schedule = crate::env::ScheduleChoice::Fixed(120.5);
+        c.env.schedule = crate::sim::env::ScheduleChoice::Fixed(120.5);
         #[derive(Deserialize)]
         struct Back {
             env: EnvConfig,

@@ -35,15 +35,15 @@ use super::runner::{
 };
 use super::spec::{Algo, Experiment, Variant};
 use super::PipelineError;
-use crate::env::TrainEnv;
-use crate::episode::Transition;
-use crate::line::{Direction, Line};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::Mlp;
 use crate::shield::Shield;
+use crate::sim::env::TrainEnv;
+use crate::sim::episode::Transition;
+use crate::sim::line::{Direction, Line};
+use crate::sim::units::mps_to_kmh;
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
 use crate::ssa::{EpisodeResult, SsaConfig, SsaError};
-use crate::units::mps_to_kmh;
 
 /// `[transfer]`: where the deployed actors were trained.
 #[derive(Debug, Deserialize)]

@@ -36,14 +36,14 @@ use sha2::{Digest, Sha256};
 use super::spec::{hex, Algo, Variant};
 use super::PipelineError;
 use crate::agents::{DdpgConfig, NoiseConfig, SacConfig, Temperature};
-use crate::env::{EnvConfig, EnvError, TrainEnv};
-use crate::imitation::{DeployRule, ImitationConfig, ImitationSettings};
-use crate::line::Line;
 use crate::nn::Backend;
-use crate::search::{DepthRule, SearchConfig, SearchSettings};
 use crate::shield::{Monitor, Replacement, Shield, ShieldConfig, Spec};
+use crate::sim::env::{EnvConfig, EnvError, TrainEnv};
+use crate::sim::line::Line;
+use crate::ssa::additional_actor::{DeployRule, ImitationConfig, ImitationSettings};
+use crate::ssa::searching_tree::{DepthRule, SearchConfig, SearchSettings};
+use crate::ssa::training::TrainingConfig;
 use crate::ssa::SsaConfig;
-use crate::training::TrainingConfig;
 
 /// The sections a sweep key may start with.
 pub const SWEEPABLE: [&str; 6] = ["env", "shield", "ddpg", "sac", "training", "ssa"];
@@ -484,7 +484,7 @@ pub struct SsaSettings {
     pub epsilon_hat: f64,
     /// What mu-hat's imitation error on each kept trajectory must be below to deploy it:
     /// `beats-actor` (the actor's deterministic action's error there; the default) or
-    /// `epsilon-hat` (see `crate::imitation`).
+    /// `epsilon-hat` (see `crate::ssa::additional_actor`).
     pub deploy_rule: String,
     /// Trajectories D-hat must hold before mu-hat can be deployed.
     pub deploy_min_trajectories: i64,
@@ -556,8 +556,10 @@ impl SsaSettings {
         };
         let search = SearchConfig::new(&search).map_err(|e| {
             let key = match e {
-                crate::search::SearchError::Config { key: "width", .. } => "ssa.tree_width",
-                crate::search::SearchError::Config {
+                crate::ssa::searching_tree::SearchError::Config { key: "width", .. } => {
+                    "ssa.tree_width"
+                }
+                crate::ssa::searching_tree::SearchError::Config {
                     key: "discount", ..
                 } => "ssa.tree_discount",
                 _ if next_update => "ssa.tree_width",
@@ -580,7 +582,7 @@ impl SsaSettings {
             updates: count("ssa.bc_updates", self.bc_updates, 1)?,
         };
         let imitation = ImitationConfig::new(&imitation).map_err(|e| {
-            let crate::imitation::ImitationError::Config { key, problem: p } = e;
+            let crate::ssa::additional_actor::ImitationError::Config { key, problem: p } = e;
             let key = match key {
                 "capacity" => "ssa.best_trajectories",
                 "batch_trajectories" => "ssa.bc_batch_trajectories",

@@ -36,7 +36,7 @@ pub enum PipelineError {
     #[error("{file}: line: {source}")]
     Line {
         file: PathBuf,
-        source: crate::line::LineError,
+        source: crate::sim::line::LineError,
     },
     #[error(transparent)]
     Results(#[from] crate::results::ResultsError),

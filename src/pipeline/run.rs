@@ -20,8 +20,8 @@ use super::runner::{CellContext, RunnerError};
 use super::spec::Plan;
 use super::tables::{rfc3339_utc, write_tables, CellTimes, RunProvenance};
 use super::PipelineError;
-use crate::env::TrainEnv;
 use crate::results::{remove_temporaries, write_text_atomic};
+use crate::sim::env::TrainEnv;
 
 /// Every `count`-th cell starting at `index` (cells in plan order).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

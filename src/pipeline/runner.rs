@@ -15,14 +15,15 @@ use super::cell::CellConfig;
 use super::hyper::CellHyper;
 use super::spec::{Algo, Variant};
 use crate::agents::Agent;
-use crate::env::{EnvError, TrainEnv};
-use crate::episode::{run_episode, EpisodeSummary, Transition};
-use crate::line::Section;
-use crate::optimal::{solve, OptimalConfig};
-use crate::policy::{FixedController, FixedPolicy};
+use crate::baselines::fixed::{FixedController, FixedPolicy};
+use crate::baselines::optimal::{solve, OptimalConfig};
 use crate::shield::Shield;
+use crate::sim::env::{EnvError, TrainEnv};
+use crate::sim::episode::{run_episode, EpisodeSummary, Transition};
+use crate::sim::line::Section;
+use crate::sim::vehicle::Vehicle;
+use crate::ssa::training::OBS_DIM;
 use crate::ssa::{EpisodeResult, SsaConfig, SsaError};
-use crate::vehicle::Vehicle;
 
 /// Training or execution (the paper trains, then executes the trained policy).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -139,7 +140,7 @@ pub struct CellContext<'a> {
     pub env: &'a TrainEnv,
     /// The whole line (experiments that use other sections than the cell's, e.g. a transfer
     /// source).
-    pub line: &'a crate::line::Line,
+    pub line: &'a crate::sim::line::Line,
     pub(crate) stop: &'a AtomicBool,
     pub(crate) progress: &'a (dyn Fn(u64) + Sync),
 }
@@ -188,11 +189,6 @@ pub fn runner_for(algo: Algo) -> Result<Box<dyn CellRunner>, NotAvailable> {
     }
 }
 
-/// Whether an episode met the schedule (+30 s margin).
-fn schedule_met(env: &TrainEnv, s: &EpisodeSummary) -> bool {
-    s.stopped && s.running_time_s <= env.scheduled_time_s() + 30.0
-}
-
 /// A fixed policy: no training, `execution_episodes` episodes (deterministic, so identical).
 struct FixedRunner {
     policy: FixedPolicy,
@@ -213,7 +209,7 @@ impl CellRunner for FixedRunner {
                 episode,
                 summary: run.summary,
                 interventions: 0,
-                schedule_met: schedule_met(ctx.env, &run.summary),
+                schedule_met: run.summary.schedule_met(ctx.env.scheduled_time_s()),
                 policy: None,
             });
             tables.steps.push(EpisodeSteps {
@@ -256,7 +252,7 @@ impl CellRunner for OptimalRunner {
                 episode,
                 summary,
                 interventions: 0,
-                schedule_met: schedule_met(ctx.env, &summary),
+                schedule_met: summary.schedule_met(ctx.env.scheduled_time_s()),
                 policy: None,
             });
         }
@@ -307,8 +303,8 @@ impl LearnedRunner {
     ) -> Result<Box<dyn Agent>, RunnerError> {
         let backend = hyper.backend();
         match self.algo {
-            Algo::Ddpg => crate::agents::ddpg_on(hyper.ddpg_config(), 3, seed, backend),
-            _ => crate::agents::sac_on(hyper.sac_config(), 3, seed, backend),
+            Algo::Ddpg => crate::agents::ddpg_on(hyper.ddpg_config(), OBS_DIM, seed, backend),
+            _ => crate::agents::sac_on(hyper.sac_config(), OBS_DIM, seed, backend),
         }
         .map_err(RunnerError::Failed)
     }
@@ -419,7 +415,7 @@ pub(crate) fn push_result(
         episode: r.episode,
         summary: r.summary,
         interventions: r.protects,
-        schedule_met: schedule_met(env, &r.summary),
+        schedule_met: r.summary.schedule_met(env.scheduled_time_s()),
         policy: Some(EpisodePolicy {
             deployed: r.deployed,
             imitation: r.imitation,

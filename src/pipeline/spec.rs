@@ -62,9 +62,9 @@ use super::hyper::{
 };
 use super::runner::runner_for;
 use super::PipelineError;
-use crate::env::{EnvConfig, TrainEnv};
-use crate::line::Line;
-use crate::policy::FixedPolicy;
+use crate::baselines::fixed::FixedPolicy;
+use crate::sim::env::{EnvConfig, TrainEnv};
+use crate::sim::line::Line;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -315,7 +315,7 @@ impl Validator<'_> {
         for id in &sections {
             let section = line.section(id).expect("checked above");
             TrainEnv::new(section, line.vehicle(), &raw.env).map_err(|e| match e {
-                crate::env::EnvError::Config {
+                crate::sim::env::EnvError::Config {
                     section,
                     key,
                     problem,

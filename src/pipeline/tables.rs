@@ -9,9 +9,9 @@ use arrow_array::RecordBatch;
 
 use super::cell::{Cell, CODE_VERSION};
 use super::runner::{CellTables, EpisodeRow, StepExtra};
+use crate::results::trajectory::trajectory_batch;
 use crate::results::{write_parquet_atomic, Columns, ResultsError};
 use crate::ssa::ImitationStatus;
-use crate::trajectory::trajectory_batch;
 
 /// Version of the tables' schemas; bump it with any change to a column.
 pub const SCHEMA_VERSION: &str = "4";

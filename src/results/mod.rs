@@ -3,6 +3,8 @@
 //! same directory, fsync, rename, fsync of the directory) so a crash never leaves a truncated
 //! file. Only this module writes result files.
 
+pub mod trajectory;
+
 use std::fs::{self, File};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -117,6 +119,11 @@ pub fn write_parquet_atomic(
 
 /// Writes `text` to `path` atomically (state files next to result tables).
 pub fn write_text_atomic(path: &Path, text: &str) -> Result<(), ResultsError> {
+    write_bytes_atomic(path, text.as_bytes())
+}
+
+/// Writes `bytes` to `path` atomically (saved models: `nn::checkpoint`'s safetensors bytes).
+pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), ResultsError> {
     write_atomic(path, |tmp| {
         let io = |action| {
             let file = tmp.to_path_buf();
@@ -127,7 +134,7 @@ pub fn write_text_atomic(path: &Path, text: &str) -> Result<(), ResultsError> {
             }
         };
         let mut file = File::create(tmp).map_err(io("creating a temporary file"))?;
-        file.write_all(text.as_bytes()).map_err(io("writing"))?;
+        file.write_all(bytes).map_err(io("writing"))?;
         file.sync_all().map_err(io("syncing"))
     })
 }

@@ -23,9 +23,9 @@
 
 use arrow_array::RecordBatch;
 
-use crate::episode::Transition;
 use crate::results::{Columns, ResultsError};
-use crate::units::mps_to_kmh;
+use crate::sim::episode::Transition;
+use crate::sim::units::mps_to_kmh;
 
 /// The trajectory of one episode as a record batch.
 pub fn trajectory_batch(

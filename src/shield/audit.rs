@@ -9,11 +9,11 @@
 //! in `W`; every episode must end at rest at the stopping point. A second check starts from a
 //! grid of states inside `W` (every step, monitor state and `m + 1` speeds up to `S_k(q)`) and
 //! asserts `A'` is non-empty there; a third solves the grid game and asserts it lies inside the
-//! envelope. Randomness comes only from the seed ([`crate::bench::action_stream`]).
+//! envelope. Randomness comes only from the seed ([`crate::fixtures::action_stream`]).
 
-use crate::bench::action_stream;
-use crate::env::EnvState;
-use crate::line::Section;
+use crate::fixtures::action_stream;
+use crate::sim::env::EnvState;
+use crate::sim::line::Section;
 
 use super::game::GridGame;
 use super::monitor::MonitorState;
@@ -266,4 +266,23 @@ fn grid_outside(shield: &Shield, game: &GridGame) -> u64 {
         }
     }
     outside
+}
+/// States a shielded run with random actions visits on `section` (the shield's working set).
+pub fn shielded_states(shield: &Shield, seed: u64) -> Vec<ShieldState> {
+    let n = shield.env().n_steps() as usize;
+    let actions = action_stream(seed, n);
+    let mut s = shield.initial_state();
+    let mut states = Vec::with_capacity(n);
+    for &a in &actions {
+        if s.env.done {
+            break;
+        }
+        states.push(s);
+        s = shield
+            .decide(&s, a)
+            .expect("the default shield is never stuck inside W")
+            .checked
+            .next;
+    }
+    states
 }

@@ -14,7 +14,7 @@
 //! acceleration is bounded above by a constant over the step, valid at every speed up to the
 //! step's limit:
 //! - braking `a < 0`: `max(a * B_min / m + track, -d_max)`, `B_min` the lowest braking force of
-//!   the curve over `[0, limit]` (exact, [`crate::vehicle::Vehicle::min_braking_kn`]);
+//!   the curve over `[0, limit]` (exact, [`crate::sim::vehicle::Vehicle::min_braking_kn`]);
 //! - coasting: `track` (Davis resistance is never negative);
 //! - traction: `max(a_max, track)` (the drive's limiter);
 //!
@@ -26,7 +26,7 @@
 //! `[x, x + dx]`; the last step must arrive at rest (`v1 <= STOP_TOLERANCE_MPS`). A margin of
 //! [`MARGIN_MPS`] absorbs floating-point rounding in the environment's arithmetic.
 
-use crate::env::{Mode, TrainEnv, STOP_TOLERANCE_MPS};
+use crate::sim::env::{Mode, TrainEnv, STOP_TOLERANCE_MPS};
 
 use super::ltl::{Labels, Prop};
 use super::monitor::{Monitor, MonitorState};

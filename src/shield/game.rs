@@ -5,7 +5,7 @@
 //! fixpoint of "some action keeps every successor winning". It is a cross-check: a test asserts
 //! the grid's winning cells lie inside the analytic envelope `W`.
 
-use crate::env::TrainEnv;
+use crate::sim::env::TrainEnv;
 
 use super::envelope::{Envelope, StepBound, MARGIN_MPS};
 use super::monitor::{Monitor, MonitorState};

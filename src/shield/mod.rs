@@ -26,7 +26,7 @@ use std::fmt;
 
 use serde::Deserialize;
 
-use crate::env::{EnvError, EnvState, Mode, SpeedBand, Step, TrainEnv};
+use crate::sim::env::{EnvError, EnvState, Mode, SpeedBand, Step, TrainEnv};
 
 pub use envelope::Envelope;
 pub use ltl::{Labels, LtlError, Prop, Spec, DEFAULT_SPEC};
@@ -447,8 +447,8 @@ pub fn action_grid(levels: u32) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::EnvConfig;
-    use crate::line::Line;
+    use crate::sim::env::EnvConfig;
+    use crate::sim::line::Line;
 
     fn shield(id: &str) -> Shield {
         let line = Line::shipped();

@@ -1,7 +1,7 @@
 //! The MDP of section III.D: a distance-stepped train on one section.
 //!
 //! State `(loc, vel, time)` (eq. 17), action `a` in [-1, 1] (eq. 18: a > 0 traction share, a < 0
-//! braking share), reward eqs. (13)-(16) ([`crate::reward`]). Each step holds the action over `dx`
+//! braking share), reward eqs. (13)-(16) ([`crate::sim::reward`]). Each step holds the action over `dx`
 //! metres: with the resulting acceleration `acc` (constant over the step),
 //! `v_{k+1}^2 = v_k^2 + 2 acc dx` and `dt = 2 dx / (v_k + v_{k+1})`.
 //!
@@ -25,11 +25,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::line::Section;
-use crate::reference;
-use crate::reward::{RewardTerms, RewardWeights, StepFacts};
-use crate::units::kmh_to_mps;
-use crate::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicle};
+use crate::sim::line::Section;
+use crate::sim::reference;
+use crate::sim::reward::{RewardTerms, RewardWeights, StepFacts};
+use crate::sim::units::kmh_to_mps;
+use crate::sim::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicle};
 
 /// Arrival speed (m/s) at the stopping point that still counts as stopped (1 cm/s).
 pub const STOP_TOLERANCE_MPS: f64 = 0.01;
@@ -602,7 +602,7 @@ fn step_table(section: &Section, dx: f64) -> (Vec<StepGeometry>, Vec<LimitPiece>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::line::Line;
+    use crate::sim::line::Line;
 
     fn env(id: &str) -> TrainEnv {
         let line = Line::shipped();

@@ -1,7 +1,7 @@
 //! Running an episode: drive a [`TrainEnv`] from its initial state with any action source and
 //! keep every step plus the episode's totals (what tables and Parquet rows are made of).
 
-use crate::env::{EnvError, EnvState, Step, TrainEnv};
+use crate::sim::env::{EnvError, EnvState, Step, TrainEnv};
 
 /// One recorded step: the state it started from and what it did.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -9,6 +9,10 @@ pub struct Transition {
     pub state: EnvState,
     pub step: Step,
 }
+
+/// The paper's punctuality margin (section IV): a run "meets the schedule" when it stops within
+/// the scheduled running time plus this.
+pub const SCHEDULE_MARGIN_S: f64 = 30.0;
 
 /// Totals over an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -29,6 +33,11 @@ pub struct EpisodeSummary {
 }
 
 impl EpisodeSummary {
+    /// Stopped at the station within the scheduled time plus [`SCHEDULE_MARGIN_S`].
+    pub fn schedule_met(&self, scheduled_time_s: f64) -> bool {
+        self.stopped && self.running_time_s <= scheduled_time_s + SCHEDULE_MARGIN_S
+    }
+
     /// Energy drawn minus energy fed back (kWh).
     pub fn energy_net_kwh(&self) -> f64 {
         self.energy_traction_kwh - self.energy_regen_kwh

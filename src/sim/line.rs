@@ -12,12 +12,12 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::units::kmh_to_mps;
-use crate::vehicle::{RawVehicle, Vehicle};
+use crate::sim::units::kmh_to_mps;
+use crate::sim::vehicle::{RawVehicle, Vehicle};
 
 /// The line file shipped with the tool, compiled into the binary so it runs from any directory.
 pub const SHIPPED_LINE_PATH: &str = "pipelines/lines/chengdu-line17.toml";
-const SHIPPED_LINE_TOML: &str = include_str!("../pipelines/lines/chengdu-line17.toml");
+const SHIPPED_LINE_TOML: &str = include_str!("../../pipelines/lines/chengdu-line17.toml");
 
 #[derive(Debug, thiserror::Error)]
 pub enum LineError {
@@ -461,7 +461,7 @@ fn check_speed_limits(
     if points.len() < 2 {
         return Err(err(key, "needs a limit before the stopping point".into()));
     }
-    let top_kmh = crate::units::mps_to_kmh(vehicle.max_line_speed_mps());
+    let top_kmh = crate::sim::units::mps_to_kmh(vehicle.max_line_speed_mps());
     for &(p, v) in &points[..points.len() - 1] {
         if v <= 0.0 {
             return Err(err(

@@ -6,8 +6,8 @@
 //! environment's `dx`, so it is the physics' bound rather than the discretised MDP's. The same
 //! backward braking integration gives [`BrakingEnvelope`], the curve fixed policies track.
 
-use crate::line::Section;
-use crate::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicle};
+use crate::sim::line::Section;
+use crate::sim::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicle};
 
 /// Grid spacing (m) of the reference integrations.
 pub const DEFAULT_GRID_M: f64 = 0.5;
@@ -223,7 +223,7 @@ pub fn schedule_check(section: &Section, vehicle: &Vehicle) -> ScheduleCheck {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::line::Line;
+    use crate::sim::line::Line;
 
     #[test]
     fn up7_published_time_is_infeasible_and_the_alternative_is_used() {

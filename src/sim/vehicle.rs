@@ -8,8 +8,7 @@
 
 use serde::Deserialize;
 
-use crate::line::LineError;
-use crate::units::{kmh_to_mps, mps_to_kmh, GRAVITY_MPS2, KJ_PER_KWH};
+use crate::sim::units::{kmh_to_mps, mps_to_kmh, GRAVITY_MPS2, KJ_PER_KWH};
 
 /// `[vehicle]` exactly as written in the line file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -54,10 +53,7 @@ pub struct Vehicle {
 
 impl Vehicle {
     /// Checks a raw `[vehicle]` table; `err(key, problem)` builds the error naming the file.
-    pub fn validate(
-        raw: RawVehicle,
-        err: impl Fn(&str, String) -> LineError,
-    ) -> Result<Vehicle, LineError> {
+    pub fn validate<E>(raw: RawVehicle, err: impl Fn(&str, String) -> E) -> Result<Vehicle, E> {
         let positive = [
             ("mass_t", raw.mass_t),
             ("max_acceleration_mps2", raw.max_acceleration_mps2),
@@ -134,7 +130,7 @@ impl Vehicle {
     }
 
     /// Forces and efficiencies must stay physical over the whole speed range the line allows.
-    fn check_envelopes(&self, err: &impl Fn(&str, String) -> LineError) -> Result<(), LineError> {
+    fn check_envelopes<E>(&self, err: &impl Fn(&str, String) -> E) -> Result<(), E> {
         let top = kmh_to_mps(self.raw.max_line_speed_kmh);
         for i in 0..=1400 {
             let v = top * i as f64 / 1400.0;
@@ -325,11 +321,7 @@ pub fn curve_acceleration_mps2(radius_m: f64) -> f64 {
     }
 }
 
-fn require_finite(
-    key: &str,
-    value: f64,
-    err: &impl Fn(&str, String) -> LineError,
-) -> Result<(), LineError> {
+fn require_finite<E>(key: &str, value: f64, err: &impl Fn(&str, String) -> E) -> Result<(), E> {
     if value.is_finite() {
         Ok(())
     } else {
@@ -339,10 +331,10 @@ fn require_finite(
 
 #[cfg(test)]
 mod tests {
-    use crate::line::Line;
-    use crate::units::kmh_to_mps;
+    use crate::sim::line::Line;
+    use crate::sim::units::kmh_to_mps;
 
-    fn vehicle() -> crate::vehicle::Vehicle {
+    fn vehicle() -> crate::sim::vehicle::Vehicle {
         Line::shipped().vehicle().clone()
     }
 

@@ -9,7 +9,7 @@
 //!   eqs. 11-12); finished episodes enter the best-trajectory buffer D-hat (eq. 19) and the
 //!   additional actor mu-hat is trained by behaviour cloning (eq. 20) at every policy update; it
 //!   becomes the deployed policy when it passes the deployment check at the end of training
-//!   ([`crate::imitation::deployment_check`]: by default it must imitate every kept trajectory
+//!   ([`crate::ssa::additional_actor::deployment_check`]: by default it must imitate every kept trajectory
 //!   more closely than the actor's deterministic action does). The check also runs after every
 //!   training episode and is recorded ([`EpisodeResult::imitation`]), so a run shows when mu-hat
 //!   became deployable.
@@ -33,20 +33,23 @@ use ndarray::{Array2, ArrayView2};
 use rand_chacha::ChaCha8Rng;
 
 use crate::agents::{Agent, Experience};
-use crate::env::{EnvError, EnvState, Step, TrainEnv};
-use crate::episode::EpisodeSummary;
-use crate::imitation::{
+use crate::nn::{supervised_step, Activation, Adam, AdamConfig, Mlp, MlpCache, MlpGrads, MlpSpec};
+use crate::shield::{Intervention, MonitorState, Shield, ShieldError, ShieldState, Verdict};
+use crate::sim::env::{EnvError, EnvState, Step, TrainEnv};
+use crate::sim::episode::EpisodeSummary;
+use crate::ssa::additional_actor::{
     bc_update, deployment_check, imitation_errors, noise_floors, policy_errors, BestTrajectories,
     DeploymentCheck, ImitationActor, ImitationConfig, Trajectory, TrajectoryErrors,
 };
-use crate::nn::{supervised_step, Activation, Adam, AdamConfig, Mlp, MlpCache, MlpGrads, MlpSpec};
-use crate::search::{
+use crate::ssa::searching_tree::{
     search, Proposer, SafetyOracle, SearchConfig, SearchError, SearchRequest, SearchSettings,
 };
-use crate::shield::{Intervention, MonitorState, Shield, ShieldError, ShieldState, Verdict};
-use crate::training::{ObsNormalizer, TrainingConfig, TrainingError};
+use crate::ssa::training::{ObsNormalizer, TrainingConfig, TrainingError, OBS_DIM};
 
+pub mod additional_actor;
 pub mod deployed;
+pub mod searching_tree;
+pub mod training;
 
 impl SafetyOracle for Shield {
     type Monitor = MonitorState;
@@ -387,11 +390,6 @@ impl EpisodeResult {
             imitation: None,
         }
     }
-
-    /// The schedule was met: stopped, within the scheduled time plus 30 s.
-    pub fn schedule_met(&self, scheduled_time_s: f64) -> bool {
-        self.summary.stopped && self.summary.running_time_s <= scheduled_time_s + 30.0
-    }
 }
 
 /// Everything a run of Algorithm 2 produced.
@@ -512,7 +510,7 @@ pub fn run(
     progress: &mut dyn FnMut(u64),
 ) -> Result<SsaRun, SsaError> {
     config.training.check()?;
-    if agent.obs_dim() != 3 {
+    if agent.obs_dim() != OBS_DIM {
         return Err(TrainingError::ObsDim {
             agent: agent.obs_dim(),
         }
@@ -523,7 +521,7 @@ pub fn run(
     }
     let env = shield.env();
     let actor_lr = agent.actor_lr();
-    let mut mu_hat = MlpActor::new(3, &config.imitation_hidden, actor_lr, rng);
+    let mut mu_hat = MlpActor::new(OBS_DIM, &config.imitation_hidden, actor_lr, rng);
     let mut d_hat = BestTrajectories::new(&config.imitation);
     let mut lp = Loop::new(shield, variant, rng);
     let start = Instant::now();
@@ -540,7 +538,7 @@ pub fn run(
         let record = config.record_training_every > 0
             && episode.is_multiple_of(config.record_training_every);
         let mut result = EpisodeResult::new(true, episode);
-        let mut trajectory = Trajectory::new(3, u64::from(episode));
+        let mut trajectory = Trajectory::new(OBS_DIM, u64::from(episode));
         let mut s = shield.initial_state();
         while !s.env.done {
             let obs = lp.norm.observe(&s.env);
@@ -760,10 +758,11 @@ fn execute(
 mod tests {
     use super::*;
     use crate::agents::{Ddpg, DdpgConfig};
-    use crate::bench::{action_stream, shielded_states};
-    use crate::env::EnvConfig;
-    use crate::line::Line;
+    use crate::fixtures::action_stream;
+    use crate::shield::audit::shielded_states;
     use crate::shield::ShieldConfig;
+    use crate::sim::env::EnvConfig;
+    use crate::sim::line::Line;
     use rand_core::SeedableRng;
 
     fn shield(section: &str) -> Shield {
@@ -931,7 +930,7 @@ mod tests {
                 ..TrainingConfig::default()
             },
             execution_episodes: 1,
-            imitation: ImitationConfig::new(&crate::imitation::ImitationSettings {
+            imitation: ImitationConfig::new(&crate::ssa::additional_actor::ImitationSettings {
                 capacity: 4,
                 batch_trajectories: 2,
                 deploy_min_trajectories: 2,

@@ -29,7 +29,7 @@
 
 use serde::Deserialize;
 
-use crate::env::{EnvError, EnvState, Step, TrainEnv};
+use crate::sim::env::{EnvError, EnvState, Step, TrainEnv};
 
 /// What the shield provides to the tree: a verdict on one step and the monitor's successor.
 ///
@@ -207,6 +207,19 @@ pub struct SearchRequest<'a, M> {
     pub t: u64,
     /// Return the whole tree in [`SearchOutcome::tree`].
     pub record: bool,
+}
+
+impl<'a, M> SearchRequest<'a, M> {
+    /// A request without a recorded tree.
+    pub fn new(state: &'a EnvState, monitor: M, candidates: &'a [f64], t: u64) -> Self {
+        SearchRequest {
+            state,
+            monitor,
+            candidates,
+            t,
+            record: false,
+        }
+    }
 }
 
 /// Work counters of one search.
@@ -538,66 +551,12 @@ pub fn uniform_action<R: rand_core::Rng + ?Sized>(rng: &mut R) -> f64 {
     (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
 }
 
-/// The largest triggered search, over the real environment: 21 candidates, width 3,
-/// depth 4 (= t_up - 1 with the paper's t_up = 5), on `up-4`.
-#[derive(Debug, Clone)]
-pub struct WorstCase {
-    pub env: TrainEnv,
-    pub config: SearchConfig,
-    /// Mid-section (step 16 of 54, about 590 m) at about 54 km/h under the 110 km/h limit: every
-    /// action keeps the next five steps within the limit, so no branch is cut short.
-    pub state: EnvState,
-    /// 21 actions evenly spaced over [-1, 1].
-    pub candidates: Vec<f64>,
-    /// A step counter with `t % 5 == 0`: four levels below the roots.
-    pub t: u64,
-}
-
-impl WorstCase {
-    /// Builds the scenario on the shipped line.
-    pub fn new() -> WorstCase {
-        let line = crate::line::Line::shipped();
-        let section = line.section("up-4").expect("up-4 is shipped");
-        let env = TrainEnv::new(section, line.vehicle(), &crate::env::EnvConfig::default())
-            .expect("the default environment is valid");
-        // Traction up to 15 m/s, then coast, until step 16.
-        let mut state = env.initial_state();
-        while state.step < 16 {
-            let a = if state.vel_mps < 15.0 { 1.0 } else { 0.0 };
-            state = env.transition(&state, a).expect("valid action").next;
-        }
-        WorstCase {
-            env,
-            config: SearchConfig::default(),
-            state,
-            candidates: (0..=20).map(|i| f64::from(i) / 10.0 - 1.0).collect(),
-            t: 0,
-        }
-    }
-
-    /// The search request (without a recorded tree).
-    pub fn request(&self) -> SearchRequest<'_, ()> {
-        SearchRequest {
-            state: &self.state,
-            monitor: (),
-            candidates: &self.candidates,
-            t: self.t,
-            record: false,
-        }
-    }
-}
-
-impl Default for WorstCase {
-    fn default() -> Self {
-        WorstCase::new()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{EnvConfig, Mode};
-    use crate::line::Line;
+    use crate::fixtures::WorstCase;
+    use crate::sim::env::{EnvConfig, Mode};
+    use crate::sim::line::Line;
     use rand_chacha::ChaCha8Rng;
     use rand_core::SeedableRng;
 
@@ -1085,11 +1044,11 @@ mod tests {
         assert_eq!(*w.candidates.last().unwrap(), 1.0);
         let out = search(
             &w.env,
-            &w.config,
+            &SearchConfig::default(),
             &StaticLimitOracle,
             &mut UniformProposer,
             &mut rng(),
-            &w.request(),
+            &SearchRequest::new(&w.state, (), &w.candidates, w.t),
         )
         .unwrap();
         assert_eq!(out.levels, 4);

@@ -1,19 +1,15 @@
-//! The off-policy training loop (the basic `drl` variant of section III; Algorithm 2 without the
-//! shield, searching tree and additional actor): episodes on a [`TrainEnv`], transitions into the
-//! agent's replay buffer, a warm-up before learning, one update every `t_up` steps (`table1`: 5).
+//! Algorithm 2's training-loop settings and the agent's observation.
 //!
-//! Observation: the agent sees the paper's state (loc, vel, time) (eq. 17) normalised to order 1
-//! by [`ObsNormalizer`]: `loc / section length`, `vel / highest static limit on the section`,
-//! `time / scheduled running time`.
-//!
-//! Safety layers plug in through [`StepHook`]: between the policy's proposed action and
-//! `env.transition` the hook chooses the executed action (the shield's correction) and sees every
-//! step's record. The replay buffer stores the executed action. [`Unshielded`] executes the
-//! proposal unchanged.
+//! Observation: the agent sees the paper's state (loc, vel, time) (`\label{stateset}`)
+//! normalised to order 1 by [`ObsNormalizer`]: `loc / section length`, `vel / highest static
+//! limit on the section`, `time / scheduled running time`. It is the only place an
+//! [`EnvState`] becomes the agent's input, so agents, networks and checkpoints stay independent
+//! of the line.
 
-use crate::agents::{Agent, Experience, UpdateStats};
-use crate::env::{EnvError, EnvState, Step, TrainEnv};
-use crate::episode::{run_episode, Episode, EpisodeSummary};
+use crate::sim::env::{EnvError, EnvState, TrainEnv};
+
+/// The length of the agent's observation vector: (loc, vel, time).
+pub const OBS_DIM: usize = 3;
 
 /// Training-loop settings; `Default` is the paper's (`table1`) where it gives a value.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,7 +40,7 @@ impl Default for TrainingConfig {
 pub enum TrainingError {
     #[error("training: {key}: {problem}")]
     Config { key: &'static str, problem: String },
-    #[error("training: the agent observes {agent} values, the environment gives 3")]
+    #[error("training: the agent observes {agent} values, the environment gives {OBS_DIM}")]
     ObsDim { agent: usize },
     #[error("training: {0}")]
     Env(#[from] EnvError),
@@ -89,7 +85,7 @@ impl ObsNormalizer {
         }
     }
 
-    pub fn observe(&self, s: &EnvState) -> [f32; 3] {
+    pub fn observe(&self, s: &EnvState) -> [f32; OBS_DIM] {
         let [loc, vel, time] = s.observation();
         [
             (loc / self.length_m) as f32,
@@ -97,127 +93,4 @@ impl ObsNormalizer {
             (time / self.scheduled_time_s) as f32,
         ]
     }
-}
-
-/// What a hook decided for one proposed action.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Choice {
-    pub executed: f64,
-    /// The executed action differs from the proposal because a safety layer intervened.
-    pub intervened: bool,
-}
-
-/// One training step as the hook sees it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StepRecord {
-    pub episode: u32,
-    pub state: EnvState,
-    /// The policy's action (with exploration).
-    pub proposed: f64,
-    pub executed: f64,
-    pub intervened: bool,
-    pub step: Step,
-}
-
-/// Per-episode results.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpisodeRecord {
-    pub episode: u32,
-    /// Return, running time, energy, overspeed steps, stop, all unscaled.
-    pub summary: EpisodeSummary,
-    pub interventions: u32,
-    /// Updates done so far (all episodes).
-    pub updates: u64,
-    /// The last update's losses in this episode, if any update ran.
-    pub last_update: Option<UpdateStats>,
-}
-
-/// Where a safety layer plugs into the loop.
-pub trait StepHook {
-    /// The action to execute when the policy proposes `proposed` in `state`.
-    fn choose(&mut self, _env: &TrainEnv, _state: &EnvState, proposed: f64) -> Choice {
-        Choice {
-            executed: proposed,
-            intervened: false,
-        }
-    }
-
-    /// Called after every step.
-    fn on_step(&mut self, _record: &StepRecord) {}
-}
-
-/// The `drl` variant: no correction.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Unshielded;
-
-impl StepHook for Unshielded {}
-
-/// Trains `agent` on `env` for `config.episodes` episodes; returns one record per episode.
-pub fn train(
-    agent: &mut dyn Agent,
-    env: &TrainEnv,
-    config: &TrainingConfig,
-    hook: &mut dyn StepHook,
-) -> Result<Vec<EpisodeRecord>, TrainingError> {
-    config.check()?;
-    if agent.obs_dim() != 3 {
-        return Err(TrainingError::ObsDim {
-            agent: agent.obs_dim(),
-        });
-    }
-    let norm = ObsNormalizer::new(env);
-    let mut records = Vec::with_capacity(config.episodes as usize);
-    let (mut total_steps, mut updates) = (0u64, 0u64);
-    for episode in 0..config.episodes {
-        agent.reset_episode();
-        let mut state = env.initial_state();
-        let mut summary = EpisodeSummary::default();
-        let (mut interventions, mut last_update) = (0, None);
-        while !state.done {
-            let obs = norm.observe(&state);
-            let proposed = f64::from(agent.explore(&obs)).clamp(-1.0, 1.0);
-            let choice = hook.choose(env, &state, proposed);
-            let step = env.transition(&state, choice.executed)?;
-            agent.remember(&Experience {
-                obs: obs.to_vec(),
-                action: choice.executed as f32,
-                reward: step.reward.total as f32 * config.reward_scale,
-                next_obs: norm.observe(&step.next).to_vec(),
-                // Only reaching the stopping point ends the MDP; truncation still bootstraps.
-                done: step.terminal,
-            });
-            hook.on_step(&StepRecord {
-                episode,
-                state,
-                proposed,
-                executed: choice.executed,
-                intervened: choice.intervened,
-                step,
-            });
-            interventions += u32::from(choice.intervened);
-            summary.add(&step);
-            state = step.next;
-            total_steps += 1;
-            if total_steps > config.warmup_steps && total_steps % config.update_every == 0 {
-                last_update = Some(agent.update());
-                updates += 1;
-            }
-        }
-        records.push(EpisodeRecord {
-            episode,
-            summary,
-            interventions,
-            updates,
-            last_update,
-        });
-    }
-    Ok(records)
-}
-
-/// One episode with the agent's greedy (deterministic) actions.
-pub fn evaluate(agent: &dyn Agent, env: &TrainEnv) -> Result<Episode, EnvError> {
-    let norm = ObsNormalizer::new(env);
-    run_episode(env, |s| {
-        f64::from(agent.greedy(&norm.observe(s))).clamp(-1.0, 1.0)
-    })
 }

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use ssa_drl::line::Line;
+use ssa_drl::sim::line::Line;
 
 pub const SHIPPED: &str = include_str!("../../pipelines/lines/chengdu-line17.toml");
 
