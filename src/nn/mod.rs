@@ -3,7 +3,8 @@
 //! backward passes, so that the tool builds and runs with `cargo` alone.
 //!
 //! - [`mlp`]: dense layers, [`Mlp`] with configurable hidden sizes, batched forward (matrix
-//!   multiply by `matrixmultiply`, AVX-512 kernels on, single-threaded) and a batch-1 fast path,
+//!   multiply by register-tiled AVX-512 or AVX2 kernels picked at run time, `matrixmultiply`
+//!   elsewhere, single-threaded) and a batch-1 fast path,
 //!   backward to parameter and input gradients, PyTorch's default initialisation from a seeded RNG.
 //! - [`adam`]: the Adam optimiser and the soft (Polyak) target update.
 //! - [`loss`]: mean squared error.
