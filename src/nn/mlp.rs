@@ -2,8 +2,8 @@
 //! activation, batched forward with a reusable cache, backward to parameter and input gradients.
 //!
 //! Layout: a batch is a row-major `batch x features` matrix; `W` is `inputs x outputs`, so a
-//! layer is one matrix multiply ([`super::gemm`]: AVX-512 kernels with the bias and ReLU fused into
-//! the store, `matrixmultiply` elsewhere; single-threaded, hence deterministic). Backward per
+//! layer is one matrix multiply ([`super::gemm`]: AVX-512 or AVX2 kernels with the bias and ReLU
+//! fused into the store, `matrixmultiply` elsewhere; single-threaded, hence deterministic). Backward per
 //! layer, with `dA` the gradient of the loss with respect to the layer's output after its
 //! activation: `dZ = dA * act'(A)`, `dW = X^T dZ`, `db = sum_rows dZ`, `dX = dZ W^T` (the ReLU
 //! derivative of the layer below fused into the store of `dX`).
@@ -373,7 +373,9 @@ fn column_sums(m: ArrayView2<f32>, out: &mut Array1<f32>) {
 }
 
 /// `y += x W` for a row vector `x` and row-major `W` (`x.len() x outputs`), as a sum of scaled
-/// rows (no reductions, so vector width does not change the result). Uses AVX2 when present.
+/// rows (no reductions, so vector width does not change the result). With AVX-512F or AVX2 + FMA
+/// every output is one FMA chain over the inputs in order (the same bits on both); the portable
+/// loop rounds the product and the sum apart.
 fn vec_mat_acc(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
@@ -382,8 +384,9 @@ fn vec_mat_acc(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
             unsafe { vec_mat_acc_avx512(x, w, outputs, y) };
             return;
         }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked above).
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked above).
             unsafe { vec_mat_acc_avx2(x, w, outputs, y) };
             return;
         }
@@ -391,16 +394,108 @@ fn vec_mat_acc(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
     vec_mat_acc_generic(x, w, outputs, y);
 }
 
+/// Accumulators of [`vec_mat_acc_avx2`]: with the broadcast input and a weight vector they fit
+/// the 16 ymm registers without spilling.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+const AVX2_BLOCK: usize = 12;
+
+/// AVX2 + FMA `y += x W`, [`vec_mat_acc_avx512`] with 8-lane vectors: up to `8 AVX2_BLOCK`
+/// outputs at a time in registers over all of `x`, zero inputs skipped, each output one FMA chain
+/// over the inputs in order.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn vec_mat_acc_avx2(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
-    vec_mat_acc_generic(x, w, outputs, y);
+    assert!(
+        w.len() >= x.len() * outputs && y.len() >= outputs,
+        "vec_mat_acc shapes"
+    );
+    let mut j0 = 0;
+    while outputs - j0 >= 8 * AVX2_BLOCK {
+        vec_mat_block_avx2::<AVX2_BLOCK>(x, w, outputs, j0, y, 8);
+        j0 += 8 * AVX2_BLOCK;
+    }
+    let rest = outputs - j0;
+    if rest == 0 {
+        return;
+    }
+    let last = match rest % 8 {
+        0 => 8,
+        r => r,
+    };
+    macro_rules! dispatch {
+        ($($v:literal)*) => {
+            match rest.div_ceil(8) {
+                $($v => vec_mat_block_avx2::<$v>(x, w, outputs, j0, y, last),)*
+                _ => unreachable!("fewer than 8 AVX2_BLOCK outputs remain"),
+            }
+        };
+    }
+    dispatch!(1 2 3 4 5 6 7 8 9 10 11);
+}
+
+/// Outputs `j0 .. j0 + 8 V` (the last vector's first `last` lanes) of `y += x W`.
+///
+/// # Safety
+/// AVX2 and FMA; `1 <= last <= 8`, `j0 + 8 (V - 1) + last <= outputs <= y.len()` and `w` holds
+/// `x.len()` rows of `outputs`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn vec_mat_block_avx2<const V: usize>(
+    x: &[f32],
+    w: &[f32],
+    outputs: usize,
+    j0: usize,
+    y: &mut [f32],
+    last: usize,
+) {
+    use std::arch::x86_64::*;
+    let index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let tail = _mm256_cmpgt_epi32(_mm256_set1_epi32(last as i32), index);
+    let masked = |v: usize| v == V - 1 && last < 8;
+    let out = y.as_mut_ptr().add(j0);
+    let mut acc = [_mm256_setzero_ps(); V];
+    for (v, acc) in acc.iter_mut().enumerate() {
+        *acc = if masked(v) {
+            _mm256_maskload_ps(out.add(8 * v), tail)
+        } else {
+            _mm256_loadu_ps(out.add(8 * v))
+        };
+    }
+    for (i, &xi) in x.iter().enumerate() {
+        if xi == 0.0 {
+            continue;
+        }
+        let xv = _mm256_set1_ps(xi);
+        let row = w.as_ptr().add(i * outputs + j0);
+        for (v, acc) in acc.iter_mut().enumerate() {
+            let wv = if masked(v) {
+                _mm256_maskload_ps(row.add(8 * v), tail)
+            } else {
+                _mm256_loadu_ps(row.add(8 * v))
+            };
+            *acc = _mm256_fmadd_ps(xv, wv, *acc);
+        }
+    }
+    for (v, acc) in acc.iter().enumerate() {
+        if masked(v) {
+            _mm256_maskstore_ps(out.add(8 * v), tail, *acc);
+        } else {
+            _mm256_storeu_ps(out.add(8 * v), *acc);
+        }
+    }
 }
 
 /// AVX-512 `y += x W`: up to 256 outputs at a time held in 16 accumulators over all of `x`, so
 /// `y` is read and written once per block instead of once per input; inputs that are exactly zero
 /// (ReLU outputs, about half of a hidden layer) are skipped, which changes nothing for finite
 /// weights. Each output is one FMA chain over the inputs in order (deterministic).
+///
+/// # Safety
+/// The CPU must support AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn vec_mat_acc_avx512(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
@@ -434,6 +529,10 @@ unsafe fn vec_mat_acc_avx512(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]
 }
 
 /// Outputs `j0 .. j0 + 16 V` (the last vector masked by `last`) of `y += x W`.
+///
+/// # Safety
+/// AVX-512F; `last` is non-zero, `j0 + 16 (V - 1) + (lanes of last) <= outputs <= y.len()` and
+/// `w` holds `x.len()` rows of `outputs`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -606,6 +705,40 @@ mod tests {
             let one = a.forward_one(x.row(r).as_slice().unwrap(), &mut scratch);
             for c in 0..2 {
                 assert!((one[c] - y[[r, c]]).abs() < 1e-5, "{r},{c}");
+            }
+        }
+    }
+
+    /// With AVX-512F or AVX2 + FMA, every output of the batch-1 product is one FMA chain from
+    /// the bias over the non-zero inputs in order (so both instruction sets give the same bits),
+    /// for widths with full blocks, ragged tails and zero inputs.
+    #[test]
+    fn batch_one_product_is_one_fma_chain_per_output_on_simd_cpus() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let simd = std::arch::is_x86_feature_detected!("avx512f")
+                || (std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma"));
+            if !simd {
+                return;
+            }
+            for (inputs, outputs) in [(3, 256), (256, 256), (17, 300), (40, 5), (9, 97)] {
+                let mut x = batch(1, inputs, 1).into_raw_vec_and_offset().0;
+                for v in x.iter_mut().step_by(3) {
+                    *v = 0.0;
+                }
+                let w = batch(inputs, outputs, 2).into_raw_vec_and_offset().0;
+                let bias = batch(1, outputs, 3).into_raw_vec_and_offset().0;
+                let mut y = bias.clone();
+                vec_mat_acc(&x, &w, outputs, &mut y);
+                for (j, &got) in y.iter().enumerate() {
+                    let chain = x
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, &xi)| xi != 0.0)
+                        .fold(bias[j], |s, (i, &xi)| xi.mul_add(w[i * outputs + j], s));
+                    assert_eq!(got.to_bits(), chain.to_bits(), "{inputs}x{outputs} [{j}]");
+                }
             }
         }
     }
