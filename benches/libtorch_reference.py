@@ -118,18 +118,22 @@ def measure(name, update, gflop, batches=200):
     data = [batch() for _ in range(8)]
     for i in range(20):
         update(*data[i % 8])
-    times = []
+    wall, cpu = [], []
     for i in range(batches):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         update(*data[i % 8])
-        times.append(time.perf_counter() - t0)
-    times.sort()
-    median, p99 = statistics.median(times), times[int(0.99 * (len(times) - 1))]
-    print(
-        f"libtorch {torch.__version__} {name} update median {median * 1e3:.1f} ms "
-        f"p99 {p99 * 1e3:.1f} ms, {gflop / median:.1f} GFLOP/s at bench nn's count of "
-        f"{gflop:.3f} GFLOP ({batches} batches, one thread)"
-    )
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    # The thread's CPU time is what the core delivered when other work shares it (one intra-op
+    # thread: torch computes on the calling thread).
+    for what, times in [("", wall), (" on-CPU time", cpu)]:
+        times.sort()
+        median, p99 = statistics.median(times), times[int(0.99 * (len(times) - 1))]
+        print(
+            f"libtorch {torch.__version__} {name} update{what} median {median * 1e3:.1f} ms "
+            f"p99 {p99 * 1e3:.1f} ms, {gflop / median:.1f} GFLOP/s at bench nn's count of "
+            f"{gflop:.3f} GFLOP ({batches} batches, one thread)"
+        )
 
 
 if __name__ == "__main__":
