@@ -886,12 +886,12 @@ mod avx2 {
         let mut acc = [[_mm256_setzero_ps(); 2]; 4];
         let full = k / 16;
         for q in 0..full {
-            for h in 0..2 {
+            for (h, s) in acc[q % 4].iter_mut().enumerate() {
                 let (xv, yv) = (
                     _mm256_loadu_ps(x.add(16 * q + 8 * h)),
                     _mm256_loadu_ps(y.add(16 * q + 8 * h)),
                 );
-                acc[q % 4][h] = _mm256_fmadd_ps(xv, yv, acc[q % 4][h]);
+                *s = _mm256_fmadd_ps(xv, yv, *s);
             }
         }
         let rest = k - 16 * full;
@@ -1076,17 +1076,16 @@ mod tests {
             apply_epilogue(&mut c.view_mut(), epi);
             return c;
         }
+        let positive = |x: f32| x.partial_cmp(&0.0) == Some(std::cmp::Ordering::Greater);
         for ((i, j), v) in c.indexed_iter_mut() {
             if let Some(bias) = epi.bias {
                 *v += bias[j];
             }
-            if epi.relu && !(*v > 0.0) {
+            if epi.relu && !positive(*v) {
                 *v = 0.0;
             }
-            if let Some(g) = epi.relu_grad_of {
-                if !(g[[i, j]] > 0.0) {
-                    *v = 0.0;
-                }
+            if epi.relu_grad_of.is_some_and(|g| !positive(g[[i, j]])) {
+                *v = 0.0;
             }
         }
         c
