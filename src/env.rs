@@ -14,10 +14,44 @@
 //!   motor force (the drive's acceleration limiter), so energy follows the force actually applied;
 //! - the speed floor (the paper's `speed > 1`, 1 km/h) keeps `dt` finite: braking is cut back so the
 //!   train does not fall below it before the last step, and if resistance alone would take it below,
-//!   the speed is held at the floor and the step says so (`floor_clamped`);
+//!   the speed is held at the floor and the step says so (`floor_clamped`); see "Low speeds";
 //! - the last step ends at the stopping point, whose static limit is 0: the train must have
 //!   stopped (arrival speed <= [`STOP_TOLERANCE_MPS`]); stopping short is allowed and the distance
 //!   short is recorded, arriving faster is an overrun and counts as overspeed.
+//!
+//! # Low speeds
+//!
+//! A distance-stepped step lasts `dt = 2 dx / (v_k + v_{k+1})`, so near rest one step costs a lot
+//! of time: 40 m at the floor is 145 s. How low speeds are modelled (issue 21):
+//! - **The floor is 1 km/h** (`speed_floor_kmh`). The paper's label set
+//!   `L = {speed<1, 1<=speed<=119, speed>119}` is in km/h (119 with a 120 km/h limit); the group's
+//!   own time-stepped simulator (OptBench) clamps at 1 m/s, which is `speed_floor_kmh = 3.6`.
+//! - **Coasting (or braking) at the floor holds the floor.** Where resistance alone would take the
+//!   train below it mid-route, the speed is held there, as OptBench's clamp does; the holding
+//!   force is not modelled (no energy). A real train would stop within a metre or two; a
+//!   distance-stepped episode cannot stand still mid-route, and the floor is a constraint of the
+//!   spec, not of the physics. Its cost is time, which the punctuality terms see (eq. `time`).
+//! - **No sub-stepping.** Forces at the step's entry speed are accurate enough at low speed: the
+//!   drive's 1.2 m/s^2 limiter binds below 35 km/h at full traction and Davis resistance barely
+//!   changes there. Measured with constant actions 0.05, 0.1 and 0.3 (the same policy at any
+//!   `dx`: `ssa-drl simulate --policy constant:A --dx 40` and `--dx 1`) on up-3, up-4, up-7 and
+//!   down-3: running time within 0.34 % and energy within 0.25 %, including steps of 27-39 s
+//!   (and of 144 s at the floor on up-7, where weak traction stalls). A step bounded in time instead
+//!   would end between the grid's points: it would change the paper's step count, the shield's
+//!   per-step winning region and Algorithm 2's update schedule, for no accuracy gain.
+//! - **The switching clauses exempt a changeover at creep speed.** The shield's spec forbids a
+//!   direct traction <-> braking change: one coasting step stands for the drive's changeover
+//!   interval, 1-3 s at line speed. At the floor the same step lasts 145 s, so one bad action
+//!   (braking to the floor mid-route, then traction) cost a third of a run. A step that ends
+//!   moving at or below `creep_speed_kmh` (10 km/h) is labelled `creep` (the train is nearly at
+//!   rest, as at every departure, where the brake is released into traction), and the default
+//!   spec's switching clauses do not apply after it. Below 10 km/h a forced 40 m coasting step
+//!   would last 15 s or more on level track, and the direct changeover's jerk there is at most
+//!   2.4 m/s^2 over a traction step of about 6 s or more (0.4 m/s^3, against the comfort
+//!   threshold sigma = 3). `creep_speed_kmh = 0` (no step creeps) or the shield's strict spec
+//!   (`shield::ltl::STRICT_SWITCHING_SPEC`) give the paper's clauses at every speed. The label
+//!   changes no physics: the environment, the fixed policies and the optimal baseline are as
+//!   before; the shield's winning region is unchanged too (the exemption only adds choices).
 //!
 //! The environment is a pure function `transition(&state, action) -> Step` over a precomputed
 //! table of steps, so rollouts (the searching tree, the shield's checks) copy a small state.
@@ -55,8 +89,13 @@ pub enum ScheduleChoice {
 pub struct EnvConfig {
     /// Distance step (m); `None` = the section's default (reproduces the paper's step count).
     pub dx_m: Option<f64>,
-    /// Speed floor (km/h), the paper's `speed > 1`.
+    /// Speed floor (km/h), the paper's `speed > 1` (its label set is in km/h; OptBench's 1 m/s
+    /// is 3.6 here).
     pub speed_floor_kmh: f64,
+    /// Creep speed (km/h): a step ending moving at or below it is labelled `creep` (nearly at
+    /// rest), which exempts the changeover after it from the default spec's switching clauses.
+    /// 0 labels no step `creep` (the paper's switching clauses at every speed).
+    pub creep_speed_kmh: f64,
     /// Actions with |a| <= this are coasting (no motor force). 0 = only a = 0 coasts (the paper).
     pub coast_band: f64,
     pub schedule: ScheduleChoice,
@@ -70,6 +109,7 @@ impl Default for EnvConfig {
         EnvConfig {
             dx_m: None,
             speed_floor_kmh: 1.0,
+            creep_speed_kmh: 10.0,
             coast_band: 0.0,
             schedule: ScheduleChoice::Auto,
             reward: RewardWeights::default(),
@@ -217,6 +257,7 @@ pub struct TrainEnv {
     steps: Vec<StepGeometry>,
     limit_pieces: Vec<LimitPiece>,
     floor_mps: f64,
+    creep_mps: f64,
     coast_band: f64,
     scheduled_time_s: f64,
     scheduled_avg_speed_mps: f64,
@@ -252,6 +293,15 @@ impl TrainEnv {
                 format!("{} must be a positive speed", config.speed_floor_kmh),
             ));
         }
+        if !(config.creep_speed_kmh.is_finite() && config.creep_speed_kmh >= 0.0) {
+            return Err(err(
+                "creep_speed_kmh",
+                format!(
+                    "{} must be a speed of at least 0 (0: no step creeps)",
+                    config.creep_speed_kmh
+                ),
+            ));
+        }
         if !(0.0..1.0).contains(&config.coast_band) {
             return Err(err(
                 "coast_band",
@@ -278,6 +328,7 @@ impl TrainEnv {
             steps,
             limit_pieces,
             floor_mps: kmh_to_mps(config.speed_floor_kmh),
+            creep_mps: kmh_to_mps(config.creep_speed_kmh),
             coast_band: config.coast_band,
             scheduled_time_s,
             scheduled_avg_speed_mps: section.length_m / scheduled_time_s,
@@ -310,6 +361,19 @@ impl TrainEnv {
 
     pub fn speed_floor_mps(&self) -> f64 {
         self.floor_mps
+    }
+
+    /// The creep speed (m/s): a step ending moving at or below it is nearly at rest.
+    pub fn creep_speed_mps(&self) -> f64 {
+        self.creep_mps
+    }
+
+    /// Whether `step` ends moving at creep speed (the `creep` label): mid-route only, since the
+    /// last step ends at rest or overruns.
+    #[inline]
+    pub fn creeps(&self, step: &Step) -> bool {
+        let v = step.next.vel_mps;
+        !step.terminal && v > 0.0 && v <= self.creep_mps
     }
 
     /// Start (m) and length (m) of step `k`.
@@ -675,6 +739,13 @@ mod tests {
                     ..EnvConfig::default()
                 },
                 "speed_floor_kmh",
+            ),
+            (
+                EnvConfig {
+                    creep_speed_kmh: -1.0,
+                    ..EnvConfig::default()
+                },
+                "creep_speed_kmh",
             ),
             (
                 EnvConfig {

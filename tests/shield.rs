@@ -213,13 +213,13 @@ proptest! {
     fn shielded_runs_respect_the_limit_and_stop_before_the_end(
         section in 0usize..16,
         actions in prop::collection::vec(-1.0f64..=1.0, 170),
-        source in 0usize..6,
+        source in 0usize..7,
         seed in any::<u64>(),
     ) {
         let (line, shields) = shields();
         let shield = &shields[section];
         let sec = &line.sections()[section];
-        let actions = if source == 5 {
+        let actions = if source == Source::ALL.len() {
             actions
         } else {
             Source::ALL[source].actions(shield.env().n_steps() as usize, seed, shield.grid())

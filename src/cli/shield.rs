@@ -13,7 +13,7 @@ use super::LineArg;
 #[derive(Debug, clap::Subcommand)]
 pub enum ShieldCommand {
     /// Drive the shielded environment on all sections with random, constant +1, constant -1,
-    /// bang-bang and fuzzed actions; exit non-zero on any overspeed or other violation.
+    /// bang-bang, crawling and fuzzed actions; exit non-zero on any overspeed or other violation.
     Audit(AuditArgs),
 }
 

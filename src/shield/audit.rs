@@ -2,7 +2,8 @@
 //! hostile action sequences and counts everything that would break the guarantee.
 //!
 //! Sources, rotated episode by episode: uniform random, constant +1, constant -1, bang-bang
-//! (+1/-1 with a random period) and a fuzzer that mixes the extremes, exact coasting, values a
+//! (+1/-1 with a random period), crawling (long full braking down to the floor, then full
+//! traction: the changeover at creep speed) and a fuzzer that mixes the extremes, exact coasting, values a
 //! hair around the grid levels, repeats and random values. Every executed step is checked against
 //! the environment's overspeed flag *and* independently against the section's static limit at
 //! the step's end; the executed labels run through a separate monitor; the successor must stay
@@ -26,15 +27,19 @@ pub enum Source {
     ConstantPlus,
     ConstantMinus,
     BangBang,
+    /// Full braking long enough to reach the floor from line speed, then full traction for a
+    /// few steps: the changeover at creep speed, again and again.
+    Crawl,
     Fuzzed,
 }
 
 impl Source {
-    pub const ALL: [Source; 5] = [
+    pub const ALL: [Source; 6] = [
         Source::Random,
         Source::ConstantPlus,
         Source::ConstantMinus,
         Source::BangBang,
+        Source::Crawl,
         Source::Fuzzed,
     ];
 
@@ -49,6 +54,20 @@ impl Source {
                 (0..n)
                     .map(|i| {
                         if (i / period).is_multiple_of(2) {
+                            1.0
+                        } else {
+                            -1.0
+                        }
+                    })
+                    .collect()
+            }
+            Source::Crawl => {
+                let r = action_stream(seed, 2);
+                let brake = 12 + ((r[0] + 1.0) * 6.0) as usize; // 12..=24 steps
+                let drive = 1 + ((r[1] + 1.0) * 2.0) as usize; // 1..=5 steps
+                (0..n)
+                    .map(|i| {
+                        if i % (brake + drive) < drive {
                             1.0
                         } else {
                             -1.0

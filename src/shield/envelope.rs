@@ -25,6 +25,11 @@
 //! conditions, every lower speed does too. A step must respect the lowest limit anywhere on
 //! `[x, x + dx]`; the last step must arrive at rest (`v1 <= STOP_TOLERANCE_MPS`). A margin of
 //! [`MARGIN_MPS`] absorbs floating-point rounding in the environment's arithmetic.
+//!
+//! The letter of a step is known from the action up to one proposition: whether a step but the
+//! last ends at creep speed (`creep`) depends on the speed. The induction takes every possible
+//! letter: an action is admissible in `q` only if the monitor accepts each, and its threshold is
+//! the lowest over their successors, so the witness is safe whichever letter the step has.
 
 use crate::env::{Mode, TrainEnv, STOP_TOLERANCE_MPS};
 
@@ -72,12 +77,18 @@ impl Envelope {
                 let mut best = f64::NEG_INFINITY;
                 let mut best_i = u16::MAX;
                 for (i, &a) in grid.iter().enumerate() {
-                    let next_q = monitor.step(q_state, b.certified_labels(env, a));
-                    if monitor.is_reject(next_q) {
-                        continue;
+                    // The step's letter is one of `possible_labels`: admissible only if every one
+                    // is accepted, and only as good as the worst successor.
+                    let mut thr = f64::INFINITY;
+                    for labels in b.possible_labels(env, a) {
+                        let next_q = monitor.step(q_state, labels);
+                        if monitor.is_reject(next_q) {
+                            thr = f64::NEG_INFINITY;
+                            break;
+                        }
+                        let s_next = threshold_mps[(k as usize + 1) * n_q + next_q.0 as usize];
+                        thr = thr.min(b.entry_threshold(env, a, s_next));
                     }
-                    let s_next = threshold_mps[(k as usize + 1) * n_q + next_q.0 as usize];
-                    let thr = b.entry_threshold(env, a, s_next);
                     if thr > best {
                         best = thr;
                         best_i = i as u16;
@@ -159,9 +170,11 @@ impl StepBound {
         }
     }
 
-    /// The labels of action `a`'s step from any speed the envelope admits: within the limit,
-    /// above the floor (every step but the last ends at or above it), at rest after the last.
-    pub(crate) fn certified_labels(&self, env: &TrainEnv, a: f64) -> Labels {
+    /// The labels action `a`'s step may have from any speed the envelope admits: its mode,
+    /// within the limit, above the floor (every step but the last ends at or above it), at rest
+    /// after the last. Whether a step but the last ends at creep speed depends on the speed, so
+    /// both letters are possible there (the same letter twice where it cannot creep).
+    pub(crate) fn possible_labels(&self, env: &TrainEnv, a: f64) -> [Labels; 2] {
         let mode = match env.mode_of(a) {
             Mode::Traction => Prop::Traction,
             Mode::Coasting => Prop::Coasting,
@@ -172,10 +185,15 @@ impl StepBound {
         } else {
             Prop::AboveFloor
         };
-        Labels::default()
+        let l = Labels::default()
             .with(mode)
             .with(Prop::WithinLimit)
-            .with(end)
+            .with(end);
+        if !self.last && env.creep_speed_mps() > 0.0 {
+            [l, l.with(Prop::Creep)]
+        } else {
+            [l, l]
+        }
     }
 
     /// Highest entry speed (m/s) from which action `a` keeps the step within its limit and ends

@@ -63,10 +63,15 @@ impl GridGame {
                         }
                         let top = (c + 1) as f64 * cell_mps;
                         let ok = grid.iter().any(|&a| {
-                            let next_q = monitor.step(q_state, b.certified_labels(env, a));
-                            !monitor.is_reject(next_q)
+                            let next_q =
+                                b.possible_labels(env, a).map(|l| monitor.step(q_state, l));
+                            next_q.iter().all(|&q1| !monitor.is_reject(q1))
                                 && cell_action_safe(env, b, a, top, n_cells, cell_mps, || {
-                                    prefix[next_q.0 as usize]
+                                    next_q
+                                        .iter()
+                                        .map(|q1| prefix[q1.0 as usize])
+                                        .min()
+                                        .unwrap_or(0)
                                 })
                         });
                         if !ok {

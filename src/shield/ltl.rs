@@ -31,10 +31,13 @@ pub enum Prop {
     AboveFloor,
     /// At rest at the end of the step (only the stopping point).
     Stopped,
+    /// Moving at or below the creep speed at the end of the step ([`crate::env::EnvConfig`]'s
+    /// `creep_speed_kmh`): the train is nearly at rest between stations.
+    Creep,
 }
 
 impl Prop {
-    pub const ALL: [Prop; 7] = [
+    pub const ALL: [Prop; 8] = [
         Prop::Traction,
         Prop::Coasting,
         Prop::Braking,
@@ -42,6 +45,7 @@ impl Prop {
         Prop::Overspeed,
         Prop::AboveFloor,
         Prop::Stopped,
+        Prop::Creep,
     ];
 
     pub fn name(self) -> &'static str {
@@ -53,6 +57,7 @@ impl Prop {
             Prop::Overspeed => "overspeed",
             Prop::AboveFloor => "above_floor",
             Prop::Stopped => "stopped",
+            Prop::Creep => "creep",
         }
     }
 
@@ -102,8 +107,16 @@ impl fmt::Display for Labels {
 /// Clauses 3-4: no direct switch between traction and braking. The paper prints them as
 /// `G(acceleration -> X(coasting) U braking)`, which is not a safety property (the strong until
 /// demands braking eventually) and not the stated intent ("cannot directly change from
-/// acceleration to braking"); `G(traction -> X !braking)` says exactly that.
+/// acceleration to braking"); `G(traction -> X !braking)` says exactly that. The mandatory
+/// coasting step stands for the drive's changeover interval; a changeover from a step that ends
+/// at creep speed (`creep`, nearly at rest) is exempt: there one 40 m coasting step would last up
+/// to `dx / floor` (145 s at 1 km/h) instead of the 1-3 s it lasts at line speed, and a direct
+/// changeover is what every departure does (see [`crate::env`], "Low speeds").
 pub const DEFAULT_SPEC: &str = "G(above_floor | stopped) & G(within_limit) \
+     & G(traction & !creep -> X !braking) & G(braking & !creep -> X !traction)";
+
+/// The paper's switching clauses without the creep exemption (`[shield] spec` in a pipeline).
+pub const STRICT_SWITCHING_SPEC: &str = "G(above_floor | stopped) & G(within_limit) \
      & G(traction -> X !braking) & G(braking -> X !traction)";
 
 /// A bad specification: the problem and the (1-based) column where it is.
@@ -701,18 +714,20 @@ mod tests {
             [
                 "G(above_floor | stopped)",
                 "G(within_limit)",
-                "G(traction -> X !braking)",
-                "G(braking -> X !traction)"
+                "G(traction & !creep -> X !braking)",
+                "G(braking & !creep -> X !traction)"
             ]
         );
         let lit = |p, b| Nnf::Lit(p, b);
         assert_eq!(
             spec.clauses()[2].formula,
             Nnf::Globally(Box::new(Nnf::or(vec![
-                lit(Prop::Traction, false),
+                Nnf::or(vec![lit(Prop::Traction, false), lit(Prop::Creep, true)]),
                 Nnf::Next(Box::new(lit(Prop::Braking, false)))
             ])))
         );
+        let strict = Spec::parse(STRICT_SWITCHING_SPEC).unwrap();
+        assert_eq!(strict.clauses()[3].text, "G(braking -> X !traction)");
     }
 
     #[test]

@@ -275,6 +275,9 @@ impl Shield {
         if step.speed_band == SpeedBand::Stopped {
             l = l.with(Prop::Stopped);
         }
+        if self.env.creeps(step) {
+            l = l.with(Prop::Creep);
+        }
         l
     }
 
@@ -478,7 +481,7 @@ mod tests {
         let d2 = sh.decide(&d.checked.next, -1.0).unwrap();
         let iv = d2.intervention.expect("traction -> braking is not allowed");
         assert_eq!(iv.verdict, Verdict::Violates { clause: 2 });
-        assert_eq!(iv.clause_text, "G(traction -> X !braking)");
+        assert_eq!(iv.clause_text, "G(traction & !creep -> X !braking)");
         assert!(iv.n_safe > 0);
         assert!(
             d2.action >= 0.0,
