@@ -26,6 +26,13 @@ pub struct EpisodeSummary {
     pub stopped: bool,
     pub stop_short_m: f64,
     pub truncated: bool,
+    /// The reward's cost terms summed over the episode: `return = -(reward_energy +
+    /// reward_time_steps + reward_time_terminal + reward_comfort)` (eqs. 13-16: E_t, the
+    /// mid-step and the terminal D^T_t, C_t).
+    pub reward_energy: f64,
+    pub reward_time_steps: f64,
+    pub reward_time_terminal: f64,
+    pub reward_comfort: f64,
 }
 
 impl EpisodeSummary {
@@ -42,6 +49,13 @@ impl EpisodeSummary {
         self.energy_regen_kwh += step.energy_regen_kwh;
         self.overspeed_steps += u32::from(step.overspeed);
         self.comfort_violations += u32::from(step.reward.comfort > 0.0);
+        self.reward_energy += step.reward.energy;
+        if step.terminal {
+            self.reward_time_terminal += step.reward.time;
+        } else {
+            self.reward_time_steps += step.reward.time;
+        }
+        self.reward_comfort += step.reward.comfort;
         if step.terminal {
             self.stopped = step.next.vel_mps == 0.0;
             self.stop_short_m = step.stop_short_m;
@@ -74,4 +88,33 @@ pub fn run_episode(
         state = step.next;
     }
     Ok(episode)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::EnvConfig;
+    use crate::line::Line;
+
+    #[test]
+    fn the_reward_terms_add_up_to_the_return() {
+        let line = Line::shipped();
+        for id in ["up-3", "down-4"] {
+            let env = TrainEnv::new(
+                line.section(id).unwrap(),
+                line.vehicle(),
+                &EnvConfig::default(),
+            )
+            .unwrap();
+            let e = run_episode(&env, |s| if s.step % 7 == 3 { -0.5 } else { 0.4 }).unwrap();
+            let s = e.summary;
+            let terms =
+                s.reward_energy + s.reward_time_steps + s.reward_time_terminal + s.reward_comfort;
+            assert!(
+                (s.return_ + terms).abs() < 1e-9 * s.return_.abs(),
+                "{id}: {s:?}"
+            );
+            assert!(s.reward_time_steps > 0.0 && s.reward_time_terminal >= 0.0);
+        }
+    }
 }

@@ -326,6 +326,58 @@ pub struct EpisodeResult {
     pub deployed: PolicyKind,
     /// `ssa` training: the deployment check after this episode; `None` otherwise.
     pub imitation: Option<ImitationStatus>,
+    /// Training: what the agent's updates did during the episode; `None` in execution.
+    pub learning: Option<LearningStats>,
+}
+
+/// One training episode's learning diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearningStats {
+    /// Agent updates during the episode.
+    pub updates: u32,
+    /// Means of [`crate::agents::UpdateStats`] over the episode's updates (NaN without one).
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub value_loss: f64,
+    /// The critic's `Q(s_0, a_0)` for the executed first action, before the episode's updates,
+    /// and the discounted return `sum_t gamma^t r_t` that followed; both in the replay buffer's
+    /// reward units (`training.reward_scale` times the reward), so they agree once the critic
+    /// has learnt the return's scale.
+    pub q_start: f64,
+    pub discounted_return: f64,
+}
+
+impl LearningStats {
+    fn new() -> LearningStats {
+        LearningStats {
+            updates: 0,
+            critic_loss: 0.0,
+            actor_loss: 0.0,
+            value_loss: 0.0,
+            q_start: f64::NAN,
+            discounted_return: 0.0,
+        }
+    }
+
+    fn add(&mut self, u: &crate::agents::UpdateStats) {
+        self.updates += 1;
+        self.critic_loss += f64::from(u.critic_loss);
+        self.actor_loss += f64::from(u.actor_loss);
+        self.value_loss += f64::from(u.value_loss);
+    }
+
+    /// Sums to means.
+    fn finish(mut self) -> LearningStats {
+        let n = f64::from(self.updates);
+        for x in [
+            &mut self.critic_loss,
+            &mut self.actor_loss,
+            &mut self.value_loss,
+        ] {
+            *x = if n > 0.0 { *x / n } else { f64::NAN };
+        }
+        self
+    }
 }
 
 /// Which policy is (or would be) deployed.
@@ -385,6 +437,7 @@ impl EpisodeResult {
             interventions: Vec::new(),
             deployed: PolicyKind::Actor,
             imitation: None,
+            learning: None,
         }
     }
 
@@ -541,6 +594,8 @@ pub fn run(
             && episode.is_multiple_of(config.record_training_every);
         let mut result = EpisodeResult::new(true, episode);
         let mut trajectory = Trajectory::new(3, u64::from(episode));
+        let mut learning = LearningStats::new();
+        let mut discount = 1.0;
         let mut s = shield.initial_state();
         while !s.env.done {
             let obs = lp.norm.observe(&s.env);
@@ -565,6 +620,11 @@ pub fn run(
                 reward -= config.overspeed_penalty;
             }
             let scale = f64::from(config.training.reward_scale);
+            if s.env.step == 0 {
+                learning.q_start = f64::from(agent.q_value(&obs, choice.executed as f32));
+            }
+            learning.discounted_return += discount * reward * scale;
+            discount *= f64::from(agent.gamma());
             agent.remember(&Experience {
                 obs: obs.to_vec(),
                 action: choice.executed as f32,
@@ -606,7 +666,7 @@ pub fn run(
             total_steps += 1;
             let t = &config.training;
             if total_steps > t.warmup_steps && total_steps.is_multiple_of(t.update_every) {
-                agent.update();
+                learning.add(&agent.update());
                 if variant == Variant::Ssa {
                     bc_update(&mut mu_hat, &d_hat, &config.imitation, actor_lr, lp.rng);
                 }
@@ -626,6 +686,7 @@ pub fn run(
             }
             last_check = Some(check);
         }
+        result.learning = Some(learning.finish());
         training.push(result);
         progress(u64::from(episode) + 1);
     }
@@ -910,6 +971,12 @@ mod tests {
             &mut |_| {},
         )
         .unwrap();
+        // Training rows carry the learning diagnostics (the second episode runs updates: the
+        // warm-up is 50 steps); execution rows do not.
+        let l = run.training[1].learning.expect("training diagnostics");
+        assert!(l.updates > 0 && l.critic_loss.is_finite() && l.q_start.is_finite());
+        assert!(l.discounted_return < 0.0, "{l:?}");
+        assert!(run.execution.iter().all(|e| e.learning.is_none()));
         let key = |e: &EpisodeResult| (e.summary, e.protects, e.interventions.clone());
         let first = key(&run.execution[0]);
         assert!(first.1 > 0, "the untrained actor is corrected in execution");

@@ -303,6 +303,16 @@ impl<N: Network> Agent for Ddpg<N> {
         self.nets.actor.forward_one(obs)[0]
     }
 
+    fn q_value(&self, obs: &[f32], action: f32) -> f32 {
+        let mut x = obs.to_vec();
+        x.push(action);
+        self.nets.critic.forward_one(&x)[0]
+    }
+
+    fn gamma(&self) -> f32 {
+        self.config.gamma
+    }
+
     fn greedy_batch(&self, obs: ArrayView2<f32>, cache: &mut MlpCache) -> Array1<f32> {
         N::with_agent_cache(cache, |c| {
             self.nets.actor.forward(obs, c).column(0).to_owned()

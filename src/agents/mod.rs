@@ -118,6 +118,11 @@ pub trait Agent {
             .flat_map(|row| self.sample_actions(&row.to_vec(), w))
             .collect()
     }
+    /// The critic's estimate of `Q(obs, action)` (SAC: the minimum of its two soft Q networks),
+    /// in the replay buffer's (scaled) reward units: learning diagnostics.
+    fn q_value(&self, obs: &[f32], action: f32) -> f32;
+    /// The discount factor gamma.
+    fn gamma(&self) -> f32;
     /// Stores a transition in the replay buffer.
     fn remember(&mut self, e: &Experience);
     fn replay_len(&self) -> usize;

@@ -479,6 +479,17 @@ impl<N: Network> Agent for Sac<N> {
         self.head(obs).0.tanh()
     }
 
+    fn q_value(&self, obs: &[f32], action: f32) -> f32 {
+        let mut x = obs.to_vec();
+        x.push(action);
+        let q1 = self.nets.q1.forward_one(&x)[0];
+        q1.min(self.nets.q2.forward_one(&x)[0])
+    }
+
+    fn gamma(&self) -> f32 {
+        self.config.gamma
+    }
+
     fn greedy_batch(&self, obs: ArrayView2<f32>, cache: &mut MlpCache) -> Array1<f32> {
         N::with_agent_cache(cache, |c| {
             self.nets.policy.forward(obs, c).column(0).mapv(f32::tanh)

@@ -64,6 +64,8 @@ pub struct EpisodeRow {
 pub struct EpisodePolicy {
     pub deployed: crate::ssa::PolicyKind,
     pub imitation: Option<crate::ssa::ImitationStatus>,
+    /// Training rows: the agent's learning diagnostics.
+    pub learning: Option<crate::ssa::LearningStats>,
 }
 
 /// The steps of one recorded episode (the steps table holds execution episodes).
@@ -423,6 +425,7 @@ pub(crate) fn push_result(
         policy: Some(EpisodePolicy {
             deployed: r.deployed,
             imitation: r.imitation,
+            learning: r.learning,
         }),
     });
     if !r.steps.is_empty() {

@@ -10,11 +10,10 @@ use arrow_array::RecordBatch;
 use super::cell::{Cell, CODE_VERSION};
 use super::runner::{CellTables, EpisodeRow, StepExtra};
 use crate::results::{write_parquet_atomic, Columns, ResultsError};
-use crate::ssa::ImitationStatus;
 use crate::trajectory::trajectory_batch;
 
 /// Version of the tables' schemas; bump it with any change to a column.
-pub const SCHEMA_VERSION: &str = "4";
+pub const SCHEMA_VERSION: &str = "5";
 pub const TABLES: [&str; 4] = ["episodes", "steps", "interventions", "timings"];
 
 /// Facts about the run shared by every cell: code and machine.
@@ -122,7 +121,7 @@ fn deployed_policy(r: &EpisodeRow) -> &'static str {
     r.policy.map_or("none", |p| p.deployed.as_str())
 }
 
-fn nan_or(i: Option<ImitationStatus>, f: impl Fn(&ImitationStatus) -> f64) -> f64 {
+fn nan_or<T>(i: Option<T>, f: impl Fn(&T) -> f64) -> f64 {
     i.as_ref().map_or(f64::NAN, f)
 }
 
@@ -130,6 +129,7 @@ fn episodes_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
     let e = &t.episodes;
     let s = || e.iter().map(|r| &r.summary);
     let imitation = || e.iter().map(|r| r.policy.and_then(|p| p.imitation));
+    let learning = || e.iter().map(|r| r.policy.and_then(|p| p.learning));
     Columns::new()
         .dict("phase", e.iter().map(|r| r.phase.as_str()))
         .u32("episode", e.iter().map(|r| r.episode))
@@ -162,6 +162,28 @@ fn episodes_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
         .f64(
             "noise_floor_max",
             imitation().map(|i| nan_or(i, |i| i.noise_floor)),
+        )
+        .f64("reward_energy", s().map(|s| s.reward_energy))
+        .f64("reward_time_steps", s().map(|s| s.reward_time_steps))
+        .f64("reward_time_terminal", s().map(|s| s.reward_time_terminal))
+        .f64("reward_comfort", s().map(|s| s.reward_comfort))
+        .u32("updates", learning().map(|l| l.map_or(0, |l| l.updates)))
+        .f64(
+            "critic_loss",
+            learning().map(|l| nan_or(l, |l| l.critic_loss)),
+        )
+        .f64(
+            "actor_loss",
+            learning().map(|l| nan_or(l, |l| l.actor_loss)),
+        )
+        .f64(
+            "value_loss",
+            learning().map(|l| nan_or(l, |l| l.value_loss)),
+        )
+        .f64("q_start", learning().map(|l| nan_or(l, |l| l.q_start)))
+        .f64(
+            "discounted_return",
+            learning().map(|l| nan_or(l, |l| l.discounted_return)),
         )
         .into_batch("episodes")
 }
