@@ -117,8 +117,13 @@ fn at_line_speed_the_switching_clauses_still_apply() {
         let t = shield.decide(&s, 0.5).unwrap();
         assert!(t.intervention.is_none() && t.checked.step.mode == Mode::Traction);
         let b = shield.decide(&t.checked.next, -0.5).unwrap();
-        let iv = b.intervention.expect("braking right after traction is replaced");
-        assert_eq!(iv.clause_text, "G(traction & !creep -> X !braking)", "{kmh} km/h");
+        let iv = b
+            .intervention
+            .expect("braking right after traction is replaced");
+        assert_eq!(
+            iv.clause_text, "G(traction & !creep -> X !braking)",
+            "{kmh} km/h"
+        );
     }
 }
 
