@@ -591,7 +591,7 @@ impl CellRunner for DeployedRunner {
         let mut tables = CellTables::default();
         for (phase, actions, disturbance) in runs {
             let start = Instant::now();
-            let results = execute_policy(
+            let (results, phases) = execute_policy(
                 agent.as_mut(),
                 &shield,
                 variant,
@@ -618,6 +618,7 @@ impl CellRunner for DeployedRunner {
                     .map(|r: &EpisodeResult| u64::from(r.summary.steps))
                     .sum(),
                 wall_time_s,
+                phases: Some(phases),
             });
         }
         if variant != crate::ssa::Variant::Drl {

@@ -23,7 +23,7 @@ use crate::sim::episode::{run_episode, EpisodeSummary, Transition};
 use crate::sim::line::Section;
 use crate::sim::vehicle::Vehicle;
 use crate::ssa::training::OBS_DIM;
-use crate::ssa::{EpisodeResult, SsaConfig, SsaError};
+use crate::ssa::{EpisodeResult, PhaseTimes, SsaConfig, SsaError};
 
 /// Training or execution (the paper trains, then executes the trained policy).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -112,6 +112,8 @@ pub struct TimingRow {
     pub episodes: u32,
     pub steps: u64,
     pub wall_time_s: f64,
+    /// Where Algorithm 2's wall time went (`None`: fixed and optimal cells, not instrumented).
+    pub phases: Option<PhaseTimes>,
 }
 
 /// Everything a cell produces.
@@ -228,6 +230,7 @@ impl CellRunner for FixedRunner {
             episodes: ctx.config.execution_episodes,
             steps,
             wall_time_s: start.elapsed().as_secs_f64(),
+            phases: None,
         });
         Ok(tables)
     }
@@ -273,6 +276,7 @@ impl CellRunner for OptimalRunner {
             episodes: ctx.config.execution_episodes,
             steps: u64::from(summary.steps),
             wall_time_s: start.elapsed().as_secs_f64(),
+            phases: None,
         });
         Ok(tables)
     }
@@ -391,12 +395,14 @@ impl CellRunner for LearnedRunner {
             episodes: run.training.len() as u32,
             steps: steps(&run.training),
             wall_time_s: run.training_wall_s,
+            phases: Some(run.training_phases),
         });
         tables.timings.push(TimingRow {
             phase: Phase::Execution.as_str(),
             episodes: run.execution.len() as u32,
             steps: steps(&run.execution),
             wall_time_s: run.execution_wall_s,
+            phases: Some(run.execution_phases),
         });
         if variant != crate::ssa::Variant::Drl {
             super::experiments::add_supervision(&mut tables, &shield);

@@ -8,13 +8,13 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use arrow_array::RecordBatch;
 
 use super::cell::{Cell, CODE_VERSION};
-use super::runner::{CellTables, EpisodeRow, StepExtra};
+use super::runner::{CellTables, EpisodeRow, StepExtra, TimingRow};
 use crate::results::trajectory::trajectory_batch;
 use crate::results::{write_parquet_atomic, Columns, ResultsError};
-use crate::ssa::ImitationStatus;
+use crate::ssa::PhaseTimes;
 
 /// Version of the tables' schemas; bump it with any change to a column.
-pub const SCHEMA_VERSION: &str = "5";
+pub const SCHEMA_VERSION: &str = "6";
 pub const TABLES: [&str; 4] = ["episodes", "steps", "interventions", "timings"];
 
 /// Facts about the run shared by every cell: code and machine.
@@ -290,7 +290,35 @@ fn timings_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
                 }
             }),
         )
+        .f64("policy_s", phase_s(r, |p| p.policy_s))
+        .f64("shield_s", phase_s(r, |p| p.shield_s))
+        .f64("tree_s", phase_s(r, |p| p.tree_s))
+        .u64("tree_searches", phase_n(r, |p| p.tree_searches))
+        .f64("env_step_s", phase_s(r, |p| p.env_step_s))
+        .f64("agent_update_s", phase_s(r, |p| p.agent_update_s))
+        .u64("agent_updates", phase_n(r, |p| p.agent_updates))
+        .f64("bc_update_s", phase_s(r, |p| p.bc_update_s))
+        .u64("bc_updates", phase_n(r, |p| p.bc_updates))
+        .f64("deployment_check_s", phase_s(r, |p| p.deployment_check_s))
+        .u64("deployment_checks", phase_n(r, |p| p.deployment_checks))
+        .f64("bookkeeping_s", phase_s(r, |p| p.bookkeeping_s))
         .into_batch("timings")
+}
+
+/// One phase's seconds per row; NaN where the runner is not instrumented (fixed, optimal).
+fn phase_s<'a>(
+    rows: &'a [TimingRow],
+    f: impl Fn(&PhaseTimes) -> f64 + 'a,
+) -> impl Iterator<Item = f64> + 'a {
+    rows.iter().map(move |r| r.phases.as_ref().map_or(f64::NAN, &f))
+}
+
+/// One phase's count per row; 0 where the runner is not instrumented.
+fn phase_n<'a>(
+    rows: &'a [TimingRow],
+    f: impl Fn(&PhaseTimes) -> u64 + 'a,
+) -> impl Iterator<Item = u64> + 'a {
+    rows.iter().map(move |r| r.phases.as_ref().map_or(0, &f))
 }
 
 /// `time` as `YYYY-MM-DDTHH:MM:SS.mmmZ` (UTC).

@@ -18,8 +18,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 
 use super::{
-    execute, execution_search, DeployedPolicy, DeployedProposer, EpisodeResult, Loop, SsaConfig,
-    SsaError, Variant,
+    execute, execution_search, DeployedPolicy, DeployedProposer, EpisodeResult, Loop, PhaseTimes,
+    SsaConfig, SsaError, Variant,
 };
 use crate::agents::Agent;
 use crate::nn::{Mlp, MlpCache};
@@ -69,7 +69,8 @@ fn unit(rng: &mut ChaCha8Rng) -> f64 {
 
 /// `episodes` execution episodes on `shield`'s section (numbered from 0) with `actions`, each
 /// disturbed by `disturbance`, protected as `variant` prescribes. `rng` drives the searching
-/// tree and seeds the disturbance; `stop` is polled between episodes.
+/// tree and seeds the disturbance; `stop` is polled between episodes. Returns the episodes and
+/// where their wall time went.
 #[allow(clippy::too_many_arguments)]
 pub fn execute_policy(
     agent: &mut dyn Agent,
@@ -81,7 +82,7 @@ pub fn execute_policy(
     episodes: u32,
     rng: &mut ChaCha8Rng,
     stop: &dyn Fn() -> bool,
-) -> Result<Vec<EpisodeResult>, SsaError> {
+) -> Result<(Vec<EpisodeResult>, PhaseTimes), SsaError> {
     let noise = RefCell::new(ChaCha8Rng::seed_from_u64(rng.next_u64()));
     let mut lp = Loop::new(shield, variant, rng);
     // The tree looks ahead with the trained deterministic policy, as in the training run's own
@@ -103,13 +104,22 @@ pub fn execute_policy(
         disturbance.apply(a.clamp(-1.0, 1.0), &mut noise.borrow_mut()) as f32
     };
     let mut out = Vec::with_capacity(episodes as usize);
+    let mut phases = PhaseTimes::default();
     for episode in 0..episodes {
         if stop() {
             return Err(SsaError::Interrupted);
         }
-        out.push(execute(&mut lp, &mut deployed, &tree, episode, &proposal)?);
+        let result = execute(
+            &mut lp,
+            &mut deployed,
+            &tree,
+            episode,
+            &proposal,
+            &mut phases,
+        )?;
+        out.push(result);
     }
-    Ok(out)
+    Ok((out, phases))
 }
 
 #[cfg(test)]

@@ -445,6 +445,50 @@ impl EpisodeResult {
     }
 }
 
+/// Where one phase of a run (training or execution) spent its wall time (s), with the counts
+/// that turn each into a unit cost: what a configuration costs, and what a cost model
+/// calibrates on.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PhaseTimes {
+    /// The policy's proposal: the exploring agent in training, the deployed policy in execution.
+    pub policy_s: f64,
+    /// The shield's decision on each proposal (`lambda_S`, `A'`), without the tree.
+    pub shield_s: f64,
+    /// Searching-tree searches (Algorithm 1), and how many ran.
+    pub tree_s: f64,
+    pub tree_searches: u64,
+    /// The executed steps: the environment's transition and the monitor's step.
+    pub env_step_s: f64,
+    pub env_steps: u64,
+    /// Agent updates, and how many ran.
+    pub agent_update_s: f64,
+    pub agent_updates: u64,
+    /// mu-hat's behaviour-cloning updates (`\label{addup}`), and how many ran.
+    pub bc_update_s: f64,
+    pub bc_updates: u64,
+    /// Deployment checks of mu-hat on D-hat, and how many ran.
+    pub deployment_check_s: f64,
+    pub deployment_checks: u64,
+    /// Replay and D-hat bookkeeping and the learning diagnostics (critic at the start state,
+    /// noise-free actions).
+    pub bookkeeping_s: f64,
+}
+
+impl PhaseTimes {
+    /// Adds the wall time since `since` to `slot` and returns now, so consecutive phases chain.
+    fn lap(slot: &mut f64, since: Instant) -> Instant {
+        let now = Instant::now();
+        *slot += now.duration_since(since).as_secs_f64();
+        now
+    }
+
+    fn add_protection(&mut self, p: &Protected) {
+        self.shield_s += p.shield_s;
+        self.tree_s += p.tree_s;
+        self.tree_searches += u64::from(p.searched);
+    }
+}
+
 /// Everything a run of Algorithm 2 produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SsaRun {
@@ -460,6 +504,9 @@ pub struct SsaRun {
     pub imitation: Option<DeploymentCheck>,
     pub training_wall_s: f64,
     pub execution_wall_s: f64,
+    /// Where the training and execution wall times went.
+    pub training_phases: PhaseTimes,
+    pub execution_phases: PhaseTimes,
 }
 
 /// The short reason of an intervention, for tables.
@@ -477,6 +524,22 @@ fn reason(i: &Intervention) -> String {
 struct Protected {
     executed: f64,
     intervention: Option<InterventionDetail>,
+    /// Wall time of the shield's decision and of the tree's search (s); whether a search ran.
+    shield_s: f64,
+    tree_s: f64,
+    searched: bool,
+}
+
+impl Protected {
+    fn unprotected(proposed: f64) -> Protected {
+        Protected {
+            executed: proposed,
+            intervention: None,
+            shield_s: 0.0,
+            tree_s: 0.0,
+            searched: false,
+        }
+    }
 }
 
 /// The run's moving parts, so one function can serve training and execution.
@@ -512,20 +575,21 @@ impl<'a> Loop<'a> {
         t: u64,
     ) -> Result<Protected, SsaError> {
         if self.variant == Variant::Drl {
-            return Ok(Protected {
-                executed: proposed,
-                intervention: None,
-            });
+            return Ok(Protected::unprotected(proposed));
         }
+        let start = Instant::now();
         let decision = self.shield.decide(s, proposed)?;
         let Some(record) = decision.intervention else {
             return Ok(Protected {
-                executed: proposed,
-                intervention: None,
+                shield_s: start.elapsed().as_secs_f64(),
+                ..Protected::unprotected(proposed)
             });
         };
-        let executed = if self.variant == Variant::Ssa {
+        let searched = self.variant == Variant::Ssa;
+        let (mut shield_s, mut tree_s) = (0.0, 0.0);
+        let executed = if searched {
             let candidates = self.shield.safe_actions(s);
+            let tree_start = PhaseTimes::lap(&mut shield_s, start);
             let request = SearchRequest {
                 state: &s.env,
                 monitor: s.q,
@@ -533,12 +597,18 @@ impl<'a> Loop<'a> {
                 t,
                 record: false,
             };
-            search(self.env, tree, self.shield, proposer, self.rng, &request)?.action
+            let action = search(self.env, tree, self.shield, proposer, self.rng, &request)?.action;
+            PhaseTimes::lap(&mut tree_s, tree_start);
+            action
         } else {
+            PhaseTimes::lap(&mut shield_s, start);
             decision.action
         };
         Ok(Protected {
             executed,
+            shield_s,
+            tree_s,
+            searched,
             intervention: Some(InterventionDetail {
                 step: s.env.step,
                 loc_m: s.env.loc_m,
@@ -583,6 +653,7 @@ pub fn run(
     // The tree's activations, kept across steps: a fresh cache per search costs page faults.
     let mut tree_cache = MlpCache::new();
     let mut last_check = None;
+    let mut phases = PhaseTimes::default();
     for episode in 0..config.training.episodes {
         if stop() {
             return Err(SsaError::Interrupted);
@@ -599,6 +670,7 @@ pub fn run(
             let obs = lp.norm.observe(&s.env);
             let t0 = Instant::now();
             let proposed = f64::from(agent.explore(&obs)).clamp(-1.0, 1.0);
+            PhaseTimes::lap(&mut phases.policy_s, t0);
             let mut proposer = AgentProposer {
                 agent: &mut *agent,
                 norm: lp.norm,
@@ -607,10 +679,14 @@ pub fn run(
             let choice = lp.protect(&mut proposer, &config.search, &s, proposed, total_steps);
             tree_cache = proposer.cache;
             let choice = choice?;
+            phases.add_protection(&choice);
             let get_action_s = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
             let checked = shield.check(&s, choice.executed)?;
             let transition_s = t1.elapsed().as_secs_f64();
+            phases.env_step_s += transition_s;
+            phases.env_steps += 1;
+            let bookkeeping = Instant::now();
             let step = checked.step;
             let overspeed_ends = variant == Variant::Drl && step.overspeed;
             let mut reward = step.reward.total;
@@ -662,11 +738,16 @@ pub fn run(
             }
             s = checked.next;
             total_steps += 1;
+            let mut lap = PhaseTimes::lap(&mut phases.bookkeeping_s, bookkeeping);
             let t = &config.training;
             if total_steps > t.warmup_steps && total_steps.is_multiple_of(t.update_every) {
                 learning.add(&agent.update());
+                lap = PhaseTimes::lap(&mut phases.agent_update_s, lap);
+                phases.agent_updates += 1;
                 if variant == Variant::Ssa {
                     bc_update(&mut mu_hat, &d_hat, &config.imitation, actor_lr, lp.rng);
+                    PhaseTimes::lap(&mut phases.bc_update_s, lap);
+                    phases.bc_updates += 1;
                 }
             }
             if overspeed_ends {
@@ -677,7 +758,10 @@ pub fn run(
             if s.env.done {
                 d_hat.offer(trajectory);
             }
+            let check_start = Instant::now();
             let check = check_deployment(&mut mu_hat, &*agent, &d_hat, &config.imitation);
+            PhaseTimes::lap(&mut phases.deployment_check_s, check_start);
+            phases.deployment_checks += 1;
             result.imitation = Some(ImitationStatus::new(&check, d_hat.len()));
             if check.deploy {
                 result.deployed = PolicyKind::MuHat;
@@ -707,12 +791,21 @@ pub fn run(
         cache: MlpCache::new(),
     };
     let tree = execution_search(&config.search);
+    let mut execution_phases = PhaseTimes::default();
     for episode in 0..config.execution_episodes {
         if stop() {
             return Err(SsaError::Interrupted);
         }
         let proposal = |d: &DeployedProposer, obs: &[f32]| d.act(obs);
-        execution.push(execute(&mut lp, &mut deployed, &tree, episode, &proposal)?);
+        let result = execute(
+            &mut lp,
+            &mut deployed,
+            &tree,
+            episode,
+            &proposal,
+            &mut execution_phases,
+        )?;
+        execution.push(result);
         progress(u64::from(config.training.episodes + episode) + 1);
     }
     Ok(SsaRun {
@@ -723,6 +816,8 @@ pub fn run(
         imitation,
         training_wall_s,
         execution_wall_s: start.elapsed().as_secs_f64(),
+        training_phases: phases,
+        execution_phases,
     })
 }
 
@@ -779,6 +874,7 @@ fn execute(
     tree: &SearchConfig,
     episode: u32,
     proposal: &dyn Fn(&DeployedProposer, &[f32]) -> f32,
+    phases: &mut PhaseTimes,
 ) -> Result<EpisodeResult, SsaError> {
     let mut result = EpisodeResult::new(false, episode);
     result.deployed = match deployed.policy {
@@ -791,11 +887,15 @@ fn execute(
         let obs = lp.norm.observe(&s.env);
         let t0 = Instant::now();
         let proposed = f64::from(proposal(deployed, &obs)).clamp(-1.0, 1.0);
+        PhaseTimes::lap(&mut phases.policy_s, t0);
         let choice = lp.protect(deployed, tree, &s, proposed, t)?;
+        phases.add_protection(&choice);
         let get_action_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let checked = lp.shield.check(&s, choice.executed)?;
         let transition_s = t1.elapsed().as_secs_f64();
+        phases.env_step_s += transition_s;
+        phases.env_steps += 1;
         result.summary.add(&checked.step);
         if let Some(i) = choice.intervention {
             result.protects += 1;

@@ -123,7 +123,19 @@ pub fn metadata(path: &Path) -> BTreeMap<String, String> {
 }
 
 /// Columns that hold measured wall time, which no two runs share.
-const WALL_TIME_COLUMNS: [&str; 2] = ["wall_time_s", "steps_per_s"];
+/// The timings table's wall-clock columns (its phase counts must agree between runs).
+const WALL_TIME_COLUMNS: [&str; 10] = [
+    "wall_time_s",
+    "steps_per_s",
+    "policy_s",
+    "shield_s",
+    "tree_s",
+    "env_step_s",
+    "agent_update_s",
+    "bc_update_s",
+    "deployment_check_s",
+    "bookkeeping_s",
+];
 
 /// Every table under `dir` with its rows, wall-time columns removed: what must be identical
 /// between runs of the same pipeline.
