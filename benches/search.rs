@@ -1,6 +1,6 @@
 //! Criterion guard for the searching tree at its largest (the worst case: 21 candidates,
 //! width 3, depth 4 on up-4) with the cheapest proposer, so the time is the tree's own: roll-outs,
-//! oracle calls, bookkeeping and eq. (11). The real actor's forward passes come on top.
+//! oracle calls, bookkeeping and `eq:treereturn`. The real actor's forward passes come on top.
 
 use std::hint::black_box;
 

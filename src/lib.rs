@@ -3,15 +3,15 @@
 //! (SSA-DRL: a post-posed LTL Shield, a safe-action Searching tree and an Additional actor around
 //! a DRL agent).
 //!
-//! The modules follow the paper's Fig. 2, lowest layer first; a module imports only the ones
-//! above it in this list (`tests/layers.rs` checks it):
-//! - [`sim`]: the line, the train and the distance-stepped MDP (section III.D);
+//! The modules follow the paper's framework figure (`fig:framework`), lowest layer first; a module
+//! imports only the ones above it in this list (`tests/layers.rs` checks it):
+//! - [`sim`]: the line, the train and the distance-stepped MDP (section III.E);
 //! - [`fixtures`]: deterministic action streams and the searching tree's largest case, shared
 //!   by audits, tests and benchmarks;
 //! - [`shield`]: the post-posed LTL shield (section III.A);
 //! - [`nn`]: the networks (knows nothing of trains or RL);
 //! - [`baselines`]: fixed policies and the optimal-control DP;
-//! - [`agents`]: DDPG and SAC (section III.D, `table2`);
+//! - [`agents`]: DDPG and SAC (sections II.C and III.C, `table2`);
 //! - [`ssa`]: Algorithm 2, with the searching tree (Algorithm 1) and the additional actor;
 //! - [`results`]: the Parquet tables and the only writer of result files;
 //! - [`pipeline`]: declarative experiments fanned across rayon workers;

@@ -1,8 +1,8 @@
 //! The import direction of the library, checked on its source: the modules of `src/lib.rs` form
-//! layers (the paper's Fig. 2 from the track up), and a module may name only the layers below
-//! it. The simulator, the lowest layer, may not name learning, shield, pipeline or file-writing
-//! code at all. Test modules (`#[cfg(test)]` to the end of a file) are exempt: a unit test may
-//! build its inputs with anything.
+//! layers (the paper's `fig:framework` from the track up), and a module may name only the layers
+//! below it. The simulator, the lowest layer, may not name learning, shield, pipeline or
+//! file-writing code at all. Test modules (`#[cfg(test)]` to the end of a file) are exempt: a unit
+//! test may build its inputs with anything.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};

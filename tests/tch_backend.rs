@@ -101,7 +101,7 @@ fn forward_and_gradients_match_for_every_layer_type() {
     let x = uniform(64, 4, 1);
     let targets = uniform(64, 2, 2);
     // Dense only, ReLU hidden with an identity head (critics, V), ReLU hidden with a tanh head
-    // (DDPG actor, additional actor); loss: MSE (eqs. 9, 20, H(5), H(7)).
+    // (DDPG actor, additional actor); loss: MSE (`eq:qtarget`, `eq:addup`, H(5), H(7)).
     for (what, m) in [
         ("dense", net(4, &[], 2, Activation::Identity, 3)),
         (
@@ -201,8 +201,8 @@ fn random_batch(n: usize, seed: u64) -> Minibatch {
 
 #[test]
 fn ddpg_gradients_of_both_losses_match_on_the_paper_networks() {
-    // Eq. (9) (critic MSE to the target-network value, eq. 10) and the deterministic policy
-    // gradient through the critic's input gradient, every layer of both networks.
+    // `eq:qtarget` (critic MSE to the target-network value, `eq:ytarget`) and the deterministic
+    // policy gradient through the critic's input gradient, every layer of both networks.
     let config = DdpgConfig::default();
     let mut nd = Ddpg::new(config.clone(), 3, 21).unwrap();
     let mut t = Ddpg::<TchMlp>::on_device(config, 3, 21, &Device::Cpu).unwrap();

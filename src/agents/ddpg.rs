@@ -1,8 +1,8 @@
 //! DDPG (Lillicrap et al. 2016) as section III.C uses it: a deterministic actor `mu(s)` (tanh
 //! output), a critic `Q(s, a)`, target copies of both with soft updates, exploration noise
-//! (eqs. 7-8), hyperparameters of `table2`. The update is [`Ddpg::gradients`] (eqs. 9-10 and the
-//! deterministic policy gradient) followed by the Adam steps and soft updates in
-//! [`Agent::update`].
+//! (`eq:OUnoise`, `eq:Ganoise`), hyperparameters of `table2`. The update is [`Ddpg::gradients`]
+//! (`eq:qtarget`, `eq:ytarget` and the deterministic policy gradient) followed by the Adam steps
+//! and soft updates in [`Agent::update`].
 //!
 //! Generic over the network backend ([`Network`]): `Ddpg` (the default, `Ddpg<Mlp>`) runs on
 //! ndarray, `Ddpg<TchMlp>` on libtorch (cargo feature `tch`); both draw their initial weights
@@ -182,7 +182,7 @@ impl<N: Network> Ddpg<N> {
         let b = &w.batch;
         let n = b.len();
 
-        // Eq. (10): y = r + gamma (1 - d) Q'(s', mu'(s')), from the target networks.
+        // `eq:ytarget`: y = r + gamma (1 - d) Q'(s', mu'(s')), from the target networks.
         let a_next = nets
             .actor_target
             .forward(b.next_obs.view(), &mut w.actor_target)
@@ -199,7 +199,7 @@ impl<N: Network> Ddpg<N> {
             .to_owned();
         let y = &b.reward + &((1.0 - &b.done) * &q_next * gamma);
 
-        // Eq. (9): critic loss mean (Q(s, a) - y)^2 over the minibatch.
+        // `eq:qtarget`: critic loss mean (Q(s, a) - y)^2 over the minibatch.
         let q = nets.critic.forward_filled(
             n,
             |input| critic_input(input, b.obs.view(), b.action.view()),
@@ -294,7 +294,7 @@ impl<N: Network> Agent for Ddpg<N> {
     }
 
     fn explore(&mut self, obs: &[f32]) -> f32 {
-        // Eqs. (7)-(8): mu(s) plus noise, clipped to the action set.
+        // `eq:OUnoise`, `eq:Ganoise`: mu(s) plus noise, clipped to the action set.
         let mu = self.greedy(obs);
         (mu + self.noise.sample(&mut self.rng)).clamp(-1.0, 1.0)
     }

@@ -1,11 +1,12 @@
 //! The DRL agents of section III.C: DDPG ([`ddpg`]) and SAC ([`sac`]) with the paper's networks
-//! (four hidden layers of 256, ReLU, tanh actor output, Adam) and hyperparameters (`table2`),
-//! plus the FIFO replay buffer ([`replay`]) and DDPG's exploration noise ([`noise`], eqs. 7-8).
+//! (four hidden layers of 256, ReLU, tanh actor output, Adam) and hyperparameters (`table2`), plus
+//! the FIFO replay buffer ([`replay`]) and DDPG's exploration noise ([`noise`], `eq:OUnoise`,
+//! `eq:Ganoise`).
 //!
 //! Agents see a normalised observation vector of `obs_dim` f32s and emit one action in [-1, 1]
-//! (eq. 18). They know nothing about trains: [`crate::ssa::training`] turns an `EnvState` into the
-//! observation and runs the off-policy loop. Every agent owns its seeded `ChaCha8Rng`, so the same
-//! seed gives bit-identical weights after N updates whatever other threads do.
+//! (`eq:actionset`). They know nothing about trains: [`crate::ssa::training`] turns an `EnvState`
+//! into the observation and runs the off-policy loop. Every agent owns its seeded `ChaCha8Rng`, so
+//! the same seed gives bit-identical weights after N updates whatever other threads do.
 //!
 //! The [`Agent`] trait is what training, the searching tree and the additional actor build on:
 //! exploration and greedy actions, a batched greedy forward (a tree level at once), W candidate
@@ -75,7 +76,7 @@ fn tch_device(backend: Backend) -> tch::Device {
 /// Losses and temperature of one update, for logs.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct UpdateStats {
-    /// DDPG: the critic's loss (eq. 9); SAC: the mean of the two soft-Q losses.
+    /// DDPG: the critic's loss (`eq:qtarget`); SAC: the mean of the two soft-Q losses.
     pub critic_loss: f32,
     /// DDPG: -mean Q(s, mu(s)); SAC: mean(alpha log pi - min Q).
     pub actor_loss: f32,
@@ -94,7 +95,8 @@ pub trait Agent {
     fn obs_dim(&self) -> usize;
     /// Start of an episode (resets OU noise).
     fn reset_episode(&mut self);
-    /// The exploration action: DDPG `mu(s)` plus noise (eqs. 7-8), SAC a policy sample.
+    /// The exploration action: DDPG `mu(s)` plus noise (`eq:OUnoise`, `eq:Ganoise`), SAC a policy
+    /// sample.
     fn explore(&mut self, obs: &[f32]) -> f32;
     /// The deterministic action: DDPG `mu(s)`, SAC `tanh(mean(s))`.
     fn greedy(&self, obs: &[f32]) -> f32;

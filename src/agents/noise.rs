@@ -1,5 +1,5 @@
-//! Exploration noise for DDPG (section III.C): Ornstein-Uhlenbeck noise, eq. (7),
-//! `mu(s) = mu(s | Theta) + eps, eps ~ N_OU`, and Gaussian noise, eq. (8),
+//! Exploration noise for DDPG (section III.C): Ornstein-Uhlenbeck noise, `eq:OUnoise`,
+//! `mu(s) = mu(s | Theta) + eps, eps ~ N_OU`, and Gaussian noise, `eq:Ganoise`,
 //! `mu(s) = mu(s) + lambda beta, beta ~ N(0, 1)`. The noisy action is clipped to [-1, 1].
 
 use rand_core::Rng;

@@ -167,11 +167,11 @@ fn fill_replay(agent: &mut dyn Agent, n: usize) {
     }
 }
 
-/// Matrix-multiply FLOPs (2 per multiply-add) of one DDPG update, the paper's networks:
-/// target actor and critic forward (eq. 10); critic forward, weight gradients and input gradients
-/// below the first layer (eq. 9); actor forward, critic forward and input gradients at mu(s),
-/// actor weight gradients and input gradients below its first layer. Element-wise work (bias,
-/// activations, Adam, soft updates) is not counted.
+/// Matrix-multiply FLOPs (2 per multiply-add) of one DDPG update, the paper's networks: target
+/// actor and critic forward (`eq:ytarget`); critic forward, weight gradients and input gradients
+/// below the first layer (`eq:qtarget`); actor forward, critic forward and input gradients at
+/// mu(s), actor weight gradients and input gradients below its first layer. Element-wise work
+/// (bias, activations, Adam, soft updates) is not counted.
 pub fn ddpg_update_flops(obs_dim: usize, hidden: &[usize], batch: usize) -> f64 {
     let actor = spec_macs(obs_dim, hidden, 1);
     let critic = spec_macs(obs_dim + 1, hidden, 1);

@@ -193,8 +193,8 @@ impl ShieldSettings {
     }
 }
 
-/// `[ddpg]`: networks, learning rates, discount, soft update and exploration noise (eqs. 7-8).
-/// Minibatch and replay size are in `[training]`.
+/// `[ddpg]`: networks, learning rates, discount, soft update and exploration noise (`eq:OUnoise`,
+/// `eq:Ganoise`). Minibatch and replay size are in `[training]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DdpgSettings {
@@ -204,7 +204,7 @@ pub struct DdpgSettings {
     pub critic_lr: f64,
     pub gamma: f64,
     pub tau: f64,
-    /// `ou` (Ornstein-Uhlenbeck, eq. 7) or `gaussian` (eq. 8).
+    /// `ou` (Ornstein-Uhlenbeck, `eq:OUnoise`) or `gaussian` (`eq:Ganoise`).
     pub noise: String,
     pub ou_theta: f64,
     pub ou_sigma: f64,
@@ -465,7 +465,7 @@ impl TrainingSettings {
 pub struct SsaSettings {
     /// Expansion width W: actions proposed per node.
     pub tree_width: i64,
-    /// Weight of the children's mean return in eq. (11).
+    /// Weight of the children's mean return in `eq:treereturn`.
     pub tree_discount: f64,
     /// `next-update` (leaves at the next policy update, with `training.t_up`) or `fixed`.
     pub tree_depth: String,

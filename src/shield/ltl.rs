@@ -1,4 +1,5 @@
-//! The safety specification's language: LTL over the environment's labels (section III.A, eq. 5).
+//! The safety specification's language: LTL over the environment's labels (section III.A,
+//! `eq:safetyspecification`).
 //!
 //! Text -> [`Spec`]: a recursive-descent parser (errors carry the column of the problem), then
 //! negation normal form ([`Nnf`]), where membership in the *safety fragment* is syntactic: after
@@ -96,13 +97,13 @@ impl fmt::Display for Labels {
     }
 }
 
-/// The paper's eq. (5), in the safety fragment. Clauses 1-2: the speed floor (scoped by
-/// `stopped`: the train is at rest only at the stopping point, where the floor cannot hold) and
-/// the limit everywhere (which includes stopping at the stopping point, whose limit is 0).
-/// Clauses 3-4: no direct switch between traction and braking. The paper prints them as
+/// The paper's `eq:safetyspecification`, in the safety fragment. Clauses 1-2: the speed floor
+/// (scoped by `stopped`: the train is at rest only at the stopping point, where the floor cannot
+/// hold) and the limit everywhere (which includes stopping at the stopping point, whose limit is
+/// 0). Clauses 3-4: no direct switch between traction and braking. The paper prints them as
 /// `G(acceleration -> X(coasting) U braking)`, which is not a safety property (the strong until
-/// demands braking eventually) and not the stated intent ("cannot directly change from
-/// acceleration to braking"); `G(traction -> X !braking)` says exactly that.
+/// demands braking eventually) and not the stated intent ("cannot directly change from acceleration
+/// to braking"); `G(traction -> X !braking)` says exactly that.
 pub const DEFAULT_SPEC: &str = "G(above_floor | stopped) & G(within_limit) \
      & G(traction -> X !braking) & G(braking -> X !traction)";
 

@@ -1,7 +1,8 @@
 //! The post-posed Shield of section III.A (after Alshiekh et al. 2018): it sits after the agent,
 //! checks every proposed action against the safety specification and replaces an unsafe one.
 //!
-//! - [`ltl`]: the specification's text, parser and finite-prefix semantics (eq. 5);
+//! - [`ltl`]: the specification's text, parser and finite-prefix semantics
+//!   (`eq:safetyspecification`);
 //! - [`monitor`]: the compiled deterministic safety automaton, whose states are `Q`;
 //! - [`envelope`]: the winning region `W` of the safety game (monitor x train), analytic;
 //! - [`game`]: the finite abstraction (grid over step x speed x `Q`) solved by greatest fixpoint,
@@ -330,8 +331,8 @@ impl Shield {
         set
     }
 
-    /// `lambda_S(g, l, a)` (eq. 6): `a` if its successor is in `W`, else a safe `a'` from `A'`;
-    /// the chosen step (`delta_S`: its `next` is the shielded successor) is returned with the
+    /// `lambda_S(g, l, a)` (`eq:lambdafun`): `a` if its successor is in `W`, else a safe `a'` from
+    /// `A'`; the chosen step (`delta_S`: its `next` is the shielded successor) is returned with the
     /// intervention record, if any.
     pub fn decide(&self, s: &ShieldState, a: f64) -> Result<Decision, ShieldError> {
         let checked = self.check(s, a)?;

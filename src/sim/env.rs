@@ -1,9 +1,10 @@
-//! The MDP of section III.D: a distance-stepped train on one section.
+//! The MDP of section III.E ("Algorithm Implementation"): a distance-stepped train on one section.
 //!
-//! State `(loc, vel, time)` (eq. 17), action `a` in [-1, 1] (eq. 18: a > 0 traction share, a < 0
-//! braking share), reward eqs. (13)-(16) ([`crate::sim::reward`]). Each step holds the action over `dx`
-//! metres: with the resulting acceleration `acc` (constant over the step),
-//! `v_{k+1}^2 = v_k^2 + 2 acc dx` and `dt = 2 dx / (v_k + v_{k+1})`.
+//! State `(loc, vel, time)` (`eq:stateset`), action `a` in [-1, 1] (`eq:actionset`: a > 0 traction
+//! share, a < 0 braking share), reward `eq:energy`, `eq:time`, `eq:comfort`, `eq:reward`
+//! ([`crate::sim::reward`]). Each step holds the action over `dx` metres: with the resulting
+//! acceleration `acc` (constant over the step), `v_{k+1}^2 = v_k^2 + 2 acc dx` and
+//! `dt = 2 dx / (v_k + v_{k+1})`.
 //!
 //! Modelling choices, each documented where it is made:
 //! - forces and resistances are evaluated at the step's entry speed `v_k`, efficiencies at the
@@ -12,9 +13,9 @@
 //!   resistance are averaged exactly over `[x_k, x_k + dx]` (the step function's integral);
 //! - the resulting acceleration is bounded by the vehicle's +-1.2 m/s^2 by reducing the applied
 //!   motor force (the drive's acceleration limiter), so energy follows the force actually applied;
-//! - the speed floor (the paper's `speed > 1`, 1 km/h) keeps `dt` finite: braking is cut back so the
-//!   train does not fall below it before the last step, and if resistance alone would take it below,
-//!   the speed is held at the floor and the step says so (`floor_clamped`);
+//! - the speed floor (the paper's `speed > 1`, 1 km/h) keeps `dt` finite: braking is cut back so
+//!   the train does not fall below it before the last step, and if resistance alone would take it
+//!   below, the speed is held at the floor and the step says so (`floor_clamped`);
 //! - the last step ends at the stopping point, whose static limit is 0: the train must have
 //!   stopped (arrival speed <= [`STOP_TOLERANCE_MPS`]); stopping short is allowed and the distance
 //!   short is recorded, arriving faster is an overrun and counts as overspeed.
@@ -148,7 +149,7 @@ pub struct EnvState {
 }
 
 impl EnvState {
-    /// The agent's observation, eq. (17): (loc m, vel m/s, time s).
+    /// The agent's observation, `eq:stateset`: (loc m, vel m/s, time s).
     pub fn observation(&self) -> [f64; 3] {
         [self.loc_m, self.vel_mps, self.time_s]
     }

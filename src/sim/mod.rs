@@ -1,4 +1,4 @@
-//! The simulator: the line and the train as the paper's distance-stepped MDP (section III.D).
+//! The simulator: the line and the train as the paper's distance-stepped MDP (section III.E).
 //!
 //! [`line`] and [`vehicle`] parse and validate the track and the train, [`env`] turns a section
 //! into the MDP with the [`reward`] of `table1`, [`episode`] drives it with any action source,

@@ -1,16 +1,17 @@
-//! The reward of section III.D: R_t = -E_t - D^T_t - C_t (eqs. 13-16), weights from the paper's
-//! main-parameters table (`table1`).
+//! The reward of section III.E: R_t = -E_t - D^T_t - C_t (`eq:energy`, `eq:time`, `eq:comfort`,
+//! `eq:reward`), weights from the paper's main-parameters table (`table1`).
 //!
-//! - E_t (eq. 13), energy, in weighted kWh: alpha_tr * E_tr while tracting; while braking the
+//! - E_t (`eq:energy`), energy, in weighted kWh: alpha_tr * E_tr while tracting; while braking the
 //!   regenerated energy enters negatively, alpha_re * (-E_re), so regeneration is rewarded.
-//! - D^T_t (eq. 14), punctuality: at the terminal step alpha_T * |T_total - T_sch| (s); at every
+//! - D^T_t (`eq:time`), punctuality: at the terminal step alpha_T * |T_total - T_sch| (s); at every
 //!   other step alpha'_T * |v_t - v_bar| (m/s), where v_t = dx / dt is the step's average speed
 //!   and v_bar = length / T_sch the average speed the schedule asks for.
-//! - C_t (eq. 15), comfort: kappa when the jerk |a_t - a_{t-1}| / dt (m/s^3) exceeds sigma.
+//! - C_t (`eq:comfort`), comfort: kappa when the jerk |a_t - a_{t-1}| / dt (m/s^3) exceeds sigma.
 
 use serde::{Deserialize, Serialize};
 
-/// Weights of eqs. (13)-(16); defaults are `table1` of the paper.
+/// Weights of `eq:energy`, `eq:time`, `eq:comfort`, `eq:reward`; defaults are `table1` of the
+/// paper.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardWeights {
@@ -63,8 +64,8 @@ pub struct StepFacts {
 }
 
 impl RewardWeights {
-    /// Eqs. (13)-(16) for one step; `scheduled_time_s` and `scheduled_avg_speed_mps` come from the
-    /// section's schedule.
+    /// `eq:energy`, `eq:time`, `eq:comfort`, `eq:reward` for one step; `scheduled_time_s` and
+    /// `scheduled_avg_speed_mps` come from the section's schedule.
     pub fn evaluate(
         &self,
         facts: &StepFacts,

@@ -1,6 +1,6 @@
-//! The additional actor of section III.C: the best-trajectory buffer D-hat (eq. 19), behaviour
-//! cloning of the additional policy mu-hat on whole trajectories from it (eq. 20), and the rule that
-//! deploys mu-hat once it imitates every kept trajectory closely enough.
+//! The additional actor of section III.C: the best-trajectory buffer D-hat (`eq:bestmemory`),
+//! behaviour cloning of the additional policy mu-hat on whole trajectories from it (`eq:addup`),
+//! and the rule that deploys mu-hat once it imitates every kept trajectory closely enough.
 //!
 //! Why: the FIFO replay buffer D holds scattered transitions, and the shield keeps correcting the
 //! actor forever. D-hat keeps the `N-hat` whole episodes with the highest return ("best in, worst
@@ -20,20 +20,21 @@
 //!
 //! The deployment threshold. The paper deploys mu-hat when `E|a - mu-hat(s)|^2 < epsilon-hat` on
 //! every kept trajectory and gives no value for `epsilon-hat`. The BC targets `a` are the executed
-//! actions (eq. 20, kept here), and they carry the exploration that produced them (DDPG: OU noise,
-//! SAC: policy samples), so no deterministic policy can bring that error to zero: each trajectory
-//! has a noise floor, `E|a - a~|^2` with `a~` the noise-free action of the policy that drove it
-//! ([`Trajectory::noise_free`]). Measured at the evidence budget (`pipelines/evidence.toml`: up-4
-//! and down-4, seeds 1-3, 100 episodes; README) the largest floor over D-hat at the end of
-//! training is 0.09-0.14 (DDPG) and 0.18-0.25 (SAC, whose early samples are wide), and the kept
-//! trajectories come from actors of different training stages, so mu-hat's worst per-trajectory
-//! error stays at 0.18-0.25 and 0.26-0.31: an absolute `epsilon-hat` of 0.01 never deploys it,
-//! and any absolute value would be a guess tied to one agent's noise and budget. Recording the
-//! noise-free action as the BC target instead was measured too (up-4 and down-4, SAC and DDPG,
-//! seed 1, a two-layer-64 mu-hat trained side by side with one on the executed target): its worst
-//! per-trajectory error against its own targets stays at 0.16-0.19 (the stage mixture remains),
-//! and executed behind the shield and tree it crawled (488-945 s against 128-138 s for the
-//! executed target): the noise-free labels of early actors are not what earned the kept returns.
+//! actions (`eq:addup`, kept here), and they carry the exploration that produced them (DDPG: OU
+//! noise, SAC: policy samples), so no deterministic policy can bring that error to zero: each
+//! trajectory has a noise floor, `E|a - a~|^2` with `a~` the noise-free action of the policy that
+//! drove it ([`Trajectory::noise_free`]). Measured at the evidence budget
+//! (`pipelines/evidence.toml`: up-4 and down-4, seeds 1-3, 100 episodes; README) the largest floor
+//! over D-hat at the end of training is 0.09-0.14 (DDPG) and 0.18-0.25 (SAC, whose early samples
+//! are wide), and the kept trajectories come from actors of different training stages, so mu-hat's
+//! worst per-trajectory error stays at 0.18-0.25 and 0.26-0.31: an absolute `epsilon-hat` of 0.01
+//! never deploys it, and any absolute value would be a guess tied to one agent's noise and budget.
+//! Recording the noise-free action as the BC target instead was measured too (up-4 and down-4, SAC
+//! and DDPG, seed 1, a two-layer-64 mu-hat trained side by side with one on the executed target):
+//! its worst per-trajectory error against its own targets stays at 0.16-0.19 (the stage mixture
+//! remains), and executed behind the shield and tree it crawled (488-945 s against 128-138 s for
+//! the executed target): the noise-free labels of early actors are not what earned the kept
+//! returns.
 //!
 //! The default rule ([`DeployRule::BeatsActor`]) therefore measures the threshold on the same
 //! noisy targets: mu-hat is deployed when, on every kept trajectory, it imitates the executed
@@ -56,13 +57,13 @@ pub trait ImitationActor {
     /// Appends one action per row of `obs` (row-major, `obs_dim` values per row) to `out`.
     fn act_batch(&mut self, obs: &[f32], out: &mut Vec<f32>);
     /// One gradient step at learning rate `lr` on the mean squared error between `targets` (one per
-    /// row) and the actor's actions for `obs` (eq. 20); returns that error before the step.
+    /// row) and the actor's actions for `obs` (`eq:addup`); returns that error before the step.
     fn fit_batch(&mut self, obs: &[f32], targets: &[f32], lr: f32) -> f32;
 }
 
-/// One finished episode as D-hat keeps it: `tr = [s_t, a_t, r_t]` (eq. 19), observations as the
-/// actor sees them, the executed (shielded) actions, and the rewards; beside them the noise-free
-/// action of each step, which only measures the trajectory's exploration noise floor
+/// One finished episode as D-hat keeps it: `tr = [s_t, a_t, r_t]` (`eq:bestmemory`), observations
+/// as the actor sees them, the executed (shielded) actions, and the rewards; beside them the
+/// noise-free action of each step, which only measures the trajectory's exploration noise floor
 /// ([`noise_floors`]) and is never a BC target.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
@@ -302,7 +303,7 @@ pub enum Admission {
     Rejected,
 }
 
-/// D-hat (eq. 19): the `N-hat` whole trajectories with the highest returns, best first.
+/// D-hat (`eq:bestmemory`): the `N-hat` whole trajectories with the highest returns, best first.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BestTrajectories {
     capacity: usize,
@@ -391,7 +392,7 @@ pub fn stack(trajectories: &[&Trajectory]) -> (Vec<f32>, Vec<f32>) {
 }
 
 /// One behaviour-cloning update of mu-hat (Algorithm 2's "update additional policy"): sample
-/// `B-hat` of whole trajectories from D-hat, then `updates` gradient steps on eq. (20),
+/// `B-hat` of whole trajectories from D-hat, then `updates` gradient steps on `eq:addup`,
 /// `(1/|B-hat|) sum (a_t - mu-hat(s_t))^2` over all their steps, at `lr_factor x actor_lr`
 /// (Algorithm 2: "for many updates"). Returns the loss before the first step, or `None` while
 /// D-hat is empty.

@@ -4,21 +4,21 @@
 //! - `drl`: no shield. An overspeeding step is penalised (`overspeed_penalty`, subtracted from the
 //!   reward) and ends the training episode, as the paper's table of prior work does.
 //! - `shield` (Shield-DRL): an unsafe action is replaced by the shield's replacement (`lambda_S`,
-//!   eq. 6); no search.
+//!   `eq:lambdafun`); no search.
 //! - `ssa`: an unsafe action is replaced by the searching tree's choice over `A'` (Algorithm 1,
-//!   eqs. 11-12); finished episodes enter the best-trajectory buffer D-hat (eq. 19) and the
-//!   additional actor mu-hat is trained by behaviour cloning (eq. 20) at every policy update; it
-//!   becomes the deployed policy when it passes the deployment check at the end of training
-//!   ([`crate::ssa::additional_actor::deployment_check`]: by default it must imitate every kept trajectory
-//!   more closely than the actor's deterministic action does). The check also runs after every
-//!   training episode and is recorded ([`EpisodeResult::imitation`]), so a run shows when mu-hat
-//!   became deployable.
+//!   `eq:treereturn`, `eq:safeac`); finished episodes enter the best-trajectory buffer D-hat
+//!   (`eq:bestmemory`) and the additional actor mu-hat is trained by behaviour cloning (`eq:addup`)
+//!   at every policy update; it becomes the deployed policy when it passes the deployment check at
+//!   the end of training ([`crate::ssa::additional_actor::deployment_check`]: by default it must
+//!   imitate every kept trajectory more closely than the actor's deterministic action does). The
+//!   check also runs after every training episode and is recorded ([`EpisodeResult::imitation`]),
+//!   so a run shows when mu-hat became deployable.
 //!
 //! The replay buffer stores `(s, a_executed, r, s', d)`; optionally the rejected action too, as a
-//! penalised terminal transition. Execution episodes use the deployed policy's deterministic
-//! action behind the shield (and the tree, for `ssa`, which then looks ahead with that same
-//! deterministic policy, [`DeployedProposer`], not with exploration samples); a `drl` execution episode is not cut at an
-//! overspeed, which is counted instead. Training keeps the per-step records of every
+//! penalised terminal transition. Execution episodes use the deployed policy's deterministic action
+//! behind the shield (and the tree, for `ssa`, which then looks ahead with that same deterministic
+//! policy, [`DeployedProposer`], not with exploration samples); a `drl` execution episode is not
+//! cut at an overspeed, which is counted instead. Training keeps the per-step records of every
 //! `record_training_every`-th episode, execution of every episode.
 //!
 //! Wiring: [`crate::shield::Shield`] is the tree's [`SafetyOracle`] (mirroring `Shield::check`),
@@ -105,14 +105,14 @@ pub enum DeployedPolicy<'a> {
 
 /// The deployed policy as the policy of an execution episode and as the tree's proposer there.
 ///
-/// Why: the tree scores each candidate by how the policy that will actually act continues from
-/// it, and prunes candidates from which that policy's own actions are rejected before the leaf
-/// step (eq. 11). In execution that policy is deterministic, so the look-ahead must use its
+/// Why: the tree scores each candidate by how the policy that will actually act continues from it,
+/// and prunes candidates from which that policy's own actions are rejected before the leaf step
+/// (`eq:treereturn`). In execution that policy is deterministic, so the look-ahead must use its
 /// deterministic action, not exploration samples (SAC's samples at std ~1 early in training say
-/// nothing about what `tanh(mean)` will do). Every one of a node's `W` children would be the
-/// same action and the same step, so eq. (11)'s mean over them equals one child: execution runs
-/// the tree with width 1 ([`execution_search`]), and this proposer repeats the action to honour
-/// any width.
+/// nothing about what `tanh(mean)` will do). Every one of a node's `W` children would be the same
+/// action and the same step, so `eq:treereturn`'s mean over them equals one child: execution runs
+/// the tree with width 1 ([`execution_search`]), and this proposer repeats the action to honour any
+/// width.
 pub struct DeployedProposer<'a> {
     pub policy: DeployedPolicy<'a>,
     pub norm: ObsNormalizer,

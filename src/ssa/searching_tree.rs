@@ -1,16 +1,16 @@
-//! The safe-action searching tree of section III.B (Algorithm 1, eqs. 11-12): when the shield
-//! rejects the agent's action at `s_un`, every safe action `a'` of the shield's set `A'` is scored by
-//! a short look-ahead under the current policy and the best one is executed.
+//! The safe-action searching tree of section III.B (Algorithm 1, `eq:treereturn`, `eq:safeac`):
+//! when the shield rejects the agent's action at `s_un`, every safe action `a'` of the shield's set
+//! `A'` is scored by a short look-ahead under the current policy and the best one is executed.
 //!
 //! For each candidate `a'_m` the tree rolls out one step to its root `s_{sa,m}`; every node is then
 //! expanded with `W` actions from the policy ([`Proposer`]: exploration-noise samples for DDPG,
 //! policy samples for SAC). Only actions the shield accepts ([`SafetyOracle`]) become children; an
 //! unsafe action is neither expanded nor replaced, so a node has `n'_ex <= W` children. The depth
 //! adapts so the leaves sit at the next policy-update step (`(t + n) % t_up == 0`, the paper's
-//! trick: beyond it the policy that proposes actions will have changed). Nodes whose subtree does not
-//! reach that step are pruned, and each surviving node's value is eq. (11):
+//! trick: beyond it the policy that proposes actions will have changed). Nodes whose subtree does
+//! not reach that step are pruned, and each surviving node's value is `eq:treereturn`:
 //! `r_ex = r_si + discount * mean(children r_ex)` (a leaf: `r_ex = r_si`); the chosen action is the
-//! argmax over candidates (eq. 12).
+//! argmax over candidates (`eq:safeac`).
 //!
 //! Choices the paper leaves open, made here:
 //! - The episode can end inside the tree (the stopping point, or the step cap): such a node is a
@@ -20,7 +20,7 @@
 //! - A candidate of `A'` the oracle rejects is recorded and never chosen; if every candidate that
 //!   the oracle accepts is pruned, the choice falls back to the best one-step reward among them
 //!   (`SearchOutcome::fallback`), so the tree always returns an action the oracle accepted.
-//! - Ties in eq. (12) go to the first candidate in `A'` order.
+//! - Ties in `eq:safeac` go to the first candidate in `A'` order.
 //!
 //! All candidates' trees grow level by level together, so a level costs one batched proposer call
 //! (one forward pass of the actor over every open node). Randomness comes only from the caller's
@@ -76,7 +76,7 @@ pub enum DepthRule {
 pub struct SearchSettings {
     /// Expansion width W: actions proposed per node.
     pub width: u32,
-    /// Weight of the children's mean return in eq. (11) (the paper's 0.9).
+    /// Weight of the children's mean return in `eq:treereturn` (the paper's 0.9).
     pub discount: f64,
     pub depth: DepthRule,
 }
@@ -249,7 +249,7 @@ pub struct NodeRecord {
     pub action: f64,
     /// `r_si`: the reward of the step into this node.
     pub reward: f64,
-    /// Eq. (11); `None` for a rejected or pruned node.
+    /// `eq:treereturn`; `None` for a rejected or pruned node.
     pub r_ex: Option<f64>,
     /// The oracle accepted the step into this node (rejected ones are recorded, never expanded).
     pub safe: bool,
@@ -272,7 +272,7 @@ pub struct TreeRecord {
 /// What a search chose and why.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SearchOutcome {
-    /// `a_sa` (eq. 12).
+    /// `a_sa` (`eq:safeac`).
     pub action: f64,
     /// Its index in `A'`.
     pub candidate: usize,
@@ -390,7 +390,7 @@ where
         open = expandable(&nodes, first_child..nodes.len(), levels);
     }
 
-    // Pruning and eq. (11), leaves first: children always follow their parent in `nodes`.
+    // Pruning and `eq:treereturn`, leaves first: children always follow their parent in `nodes`.
     let values = returns(&nodes, levels, config.discount);
     stats.nodes = nodes.iter().filter(|n| n.safe).count() as u64;
     stats.rejected = nodes.len() as u64 - stats.nodes;
@@ -400,7 +400,7 @@ where
         .filter(|(n, v)| n.safe && v.is_none())
         .count() as u64;
 
-    // Eq. (12): argmax over the candidates' roots; ties to the first.
+    // `eq:safeac`: argmax over the candidates' roots; ties to the first.
     let n_roots = request.candidates.len();
     let root_values: Vec<Option<f64>> = values[..n_roots].to_vec();
     let (candidate, fallback) = match argmax(root_values.iter().copied()) {
@@ -477,8 +477,8 @@ fn expandable<M>(nodes: &[Node<M>], range: std::ops::Range<usize>, levels: u32) 
         .collect()
 }
 
-/// Eq. (11) for every node, with pruning: `None` for rejected nodes and for nodes above the leaf
-/// level none of whose children survived.
+/// `eq:treereturn` for every node, with pruning: `None` for rejected nodes and for nodes above the
+/// leaf level none of whose children survived.
 fn returns<M>(nodes: &[Node<M>], levels: u32, discount: f64) -> Vec<Option<f64>> {
     let mut sum = vec![0.0; nodes.len()];
     let mut count = vec![0u32; nodes.len()];
@@ -718,7 +718,7 @@ mod tests {
     }
 
     #[test]
-    fn eq11_on_a_tiny_tree_by_hand() {
+    fn treereturn_on_a_tiny_tree_by_hand() {
         let env = up4();
         let s = state_at(&env, 10, 12.0);
         let c = config(2, DepthRule::Fixed { levels: 2 });
@@ -891,14 +891,14 @@ mod tests {
             }
             assert!(tree.nodes[out.candidate].safe);
             assert_eq!(out.action, candidates[out.candidate]);
-            assert_eq_11_holds(&tree, out.levels, 0.9);
+            assert_treereturn_holds(&tree, out.levels, 0.9);
             pruned += out.stats.pruned;
         }
         assert!(pruned > 0, "the cases should exercise pruning");
     }
 
-    /// Recomputes eq. (11) and the pruning rule from a recorded tree.
-    fn assert_eq_11_holds(tree: &TreeRecord, levels: u32, discount: f64) {
+    /// Recomputes `eq:treereturn` and the pruning rule from a recorded tree.
+    fn assert_treereturn_holds(tree: &TreeRecord, levels: u32, discount: f64) {
         for (i, n) in tree.nodes.iter().enumerate() {
             let kids: Vec<f64> = tree
                 .nodes

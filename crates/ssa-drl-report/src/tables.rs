@@ -198,7 +198,7 @@ pub(crate) fn sections(df: &DataFrame) -> Vec<String> {
     v
 }
 
-/// Table 4: per section and direction, simulated time and energy mean ± std over every execution
+/// `table4`: per section and direction, simulated time and energy mean ± std over every execution
 /// episode (all seeds) and overspeed counts per algorithm; the scheduled time, minimum running
 /// time and recorded energy as reference columns when given, and the optimal-control baseline's
 /// energy when it is in the results.
@@ -354,7 +354,7 @@ pub fn tablecompare(data: &Results) -> Result<Result<Table, String>, ReportError
 /// protection), which the pipeline records in the transfer cell itself.
 pub const NOISE_PHASE: &str = "noise-test";
 
-/// Table 5, transferability: per target section, the deployed actor's running time, traction
+/// `table5`, transferability: per target section, the deployed actor's running time, traction
 /// ("real") energy and protect times (means over execution episodes), the noise test (mean
 /// protect times of the all-1 action sequence: the cell's `noise-test` episodes, else a
 /// `constant:1` cell of the same section) and the most distance steps an episode took there.
