@@ -4,9 +4,10 @@
 //! `eq:Ganoise`).
 //!
 //! Agents see a normalised observation vector of `obs_dim` f32s and emit one action in [-1, 1]
-//! (`eq:actionset`). They know nothing about trains: [`crate::ssa::training`] turns an `EnvState`
-//! into the observation and runs the off-policy loop. Every agent owns its seeded `ChaCha8Rng`, so
-//! the same seed gives bit-identical weights after N updates whatever other threads do.
+//! (`eq:actionset`). They know nothing about trains: [`crate::ssa::training::ObsNormalizer`] turns
+//! an `EnvState` into the observation and [`crate::ssa::run`] runs the off-policy loop. Every agent
+//! owns its seeded `ChaCha8Rng`, so the same seed gives bit-identical weights after N updates
+//! whatever other threads do.
 //!
 //! The [`Agent`] trait is what training, the searching tree and the additional actor build on:
 //! exploration and greedy actions, a batched greedy forward (a tree level at once), W candidate

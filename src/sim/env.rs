@@ -615,6 +615,13 @@ mod tests {
         .unwrap()
     }
 
+    /// Rollouts (the searching tree, the shield's checks) copy states by value; ARCHITECTURE.md
+    /// quotes this size, so a new field shows up here first.
+    #[test]
+    fn a_state_is_forty_bytes() {
+        assert_eq!(std::mem::size_of::<EnvState>(), 40);
+    }
+
     #[test]
     fn step_counts_follow_the_paper() {
         assert_eq!(env("up-1").n_steps(), 146);

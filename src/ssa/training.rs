@@ -1,6 +1,6 @@
 //! Algorithm 2's training-loop settings and the agent's observation.
 //!
-//! Observation: the agent sees the paper's state (loc, vel, time) (`\label{stateset}`)
+//! Observation: the agent sees the paper's state (loc, vel, time) (`eq:stateset`)
 //! normalised to order 1 by [`ObsNormalizer`]: `loc / section length`, `vel / highest static
 //! limit on the section`, `time / scheduled running time`. It is the only place an
 //! [`EnvState`] becomes the agent's input, so agents, networks and checkpoints stay independent
