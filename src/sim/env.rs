@@ -1,9 +1,10 @@
-//! The MDP of section III.D: a distance-stepped train on one section.
+//! The MDP of section III.E ("Algorithm Implementation"): a distance-stepped train on one section.
 //!
-//! State `(loc, vel, time)` (eq. 17), action `a` in [-1, 1] (eq. 18: a > 0 traction share, a < 0
-//! braking share), reward eqs. (13)-(16) ([`crate::sim::reward`]). Each step holds the action over `dx`
-//! metres: with the resulting acceleration `acc` (constant over the step),
-//! `v_{k+1}^2 = v_k^2 + 2 acc dx` and `dt = 2 dx / (v_k + v_{k+1})`.
+//! State `(loc, vel, time)` (`eq:stateset`), action `a` in [-1, 1] (`eq:actionset`: a > 0 traction
+//! share, a < 0 braking share), reward `eq:energy`, `eq:time`, `eq:comfort`, `eq:reward`
+//! ([`crate::sim::reward`]). Each step holds the action over `dx` metres: with the resulting
+//! acceleration `acc` (constant over the step), `v_{k+1}^2 = v_k^2 + 2 acc dx` and
+//! `dt = 2 dx / (v_k + v_{k+1})`.
 //!
 //! Modelling choices, each documented where it is made:
 //! - forces and resistances are evaluated at the step's entry speed `v_k`, efficiencies at the
@@ -22,7 +23,7 @@
 //! # Low speeds
 //!
 //! A distance-stepped step lasts `dt = 2 dx / (v_k + v_{k+1})`, so near rest one step costs a lot
-//! of time: 40 m at the floor is 145 s. How low speeds are modelled (issue 21):
+//! of time: 40 m at the floor is 145 s. How low speeds are modelled:
 //! - **The floor is 1 km/h** (`speed_floor_kmh`). The paper's label set
 //!   `L = {speed<1, 1<=speed<=119, speed>119}` is in km/h (119 with a 120 km/h limit); the group's
 //!   own time-stepped simulator (OptBench) clamps at 1 m/s, which is `speed_floor_kmh = 3.6`.
@@ -188,7 +189,7 @@ pub struct EnvState {
 }
 
 impl EnvState {
-    /// The agent's observation, eq. (17): (loc m, vel m/s, time s).
+    /// The agent's observation, `eq:stateset`: (loc m, vel m/s, time s).
     pub fn observation(&self) -> [f64; 3] {
         [self.loc_m, self.vel_mps, self.time_s]
     }
@@ -676,6 +677,13 @@ mod tests {
             &EnvConfig::default(),
         )
         .unwrap()
+    }
+
+    /// Rollouts (the searching tree, the shield's checks) copy states by value; ARCHITECTURE.md
+    /// quotes this size, so a new field shows up here first.
+    #[test]
+    fn a_state_is_forty_bytes() {
+        assert_eq!(std::mem::size_of::<EnvState>(), 40);
     }
 
     #[test]
