@@ -8,7 +8,9 @@ use proptest::prelude::*;
 use ssa_drl::bench::action_stream;
 use ssa_drl::env::{EnvConfig, TrainEnv};
 use ssa_drl::line::Line;
-use ssa_drl::shield::audit::{audit_section, drive, AuditConfig, SectionAudit, Source};
+use ssa_drl::shield::audit::{
+    audit_section, Adversary, AuditConfig, Auditor, SectionAudit, Source,
+};
 use ssa_drl::shield::game::GridGame;
 use ssa_drl::shield::ltl::{holds_on_prefix, Labels, Spec, N_LETTERS};
 use ssa_drl::shield::{Monitor, MonitorState, Shield, ShieldConfig};
@@ -213,22 +215,25 @@ proptest! {
     fn shielded_runs_respect_the_limit_and_stop_before_the_end(
         section in 0usize..16,
         actions in prop::collection::vec(-1.0f64..=1.0, 170),
-        source in 0usize..6,
+        source in 0usize..=Source::ALL.len(),
         seed in any::<u64>(),
     ) {
         let (line, shields) = shields();
         let shield = &shields[section];
         let sec = &line.sections()[section];
-        let actions = if source == 5 {
-            actions
-        } else {
-            Source::ALL[source].actions(shield.env().n_steps() as usize, seed, shield.grid())
-        };
+        let n = shield.env().n_steps() as usize;
+        // The last index: proptest's own action vector; the others: the audit's adversaries.
+        let adversary = Source::ALL
+            .get(source)
+            .map(|&src| Adversary::new(src, n, seed, shield.grid()));
         let mut s = shield.initial_state();
-        for &a in &actions {
-            if s.env.done {
-                break;
-            }
+        let mut i = 0;
+        while !s.env.done && i < actions.len() {
+            let a = match &adversary {
+                Some(adv) => adv.propose(shield, &s, i),
+                None => actions[i],
+            };
+            i += 1;
             let d = shield.decide(&s, a).unwrap();
             let step = d.checked.step;
             prop_assert!(!step.overspeed);
@@ -237,14 +242,19 @@ proptest! {
             s = d.checked.next;
         }
         // Drive to the end with the agent holding its last action, then it must be at rest.
-        let hold = *actions.last().unwrap();
+        let hold = if adversary.is_some() { 1.0 } else { *actions.last().unwrap() };
         while !s.env.done {
             s = shield.decide(&s, hold).unwrap().checked.next;
         }
         prop_assert_eq!(s.env.vel_mps, 0.0);
         prop_assert!(s.env.loc_m <= sec.length_m);
         let mut audit = SectionAudit::default();
-        drive(shield, sec, &actions, &mut audit).unwrap();
-        prop_assert_eq!(audit.overspeed + audit.limit_breaches + audit.monitor_violations + audit.outside_w, 0);
+        match &adversary {
+            Some(adv) => Auditor::new(shield, sec).drive_adversary(adv, &mut audit).unwrap(),
+            None => Auditor::new(shield, sec)
+                .drive_with(|_, i| Some(actions.get(i).copied().unwrap_or(hold)), &mut audit)
+                .unwrap(),
+        }
+        prop_assert_eq!(audit.violations(), 0, "{:?}", audit);
     }
 }
