@@ -25,6 +25,7 @@ pub mod reward;
 pub mod search;
 pub mod shield;
 pub mod ssa;
+pub mod toml_path;
 pub mod training;
 pub mod trajectory;
 pub mod units;

@@ -207,10 +207,7 @@ impl Line {
 
     /// Parses and validates line-file text; `source` names it in errors.
     pub fn parse(text: &str, source: &Path) -> Result<Line, LineError> {
-        let raw: RawLine = toml::from_str(text).map_err(|e| LineError::Parse {
-            file: source.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        let raw: RawLine = toml::from_str(text).map_err(|e| parse_error(text, source, &e))?;
         validate_line(raw, source)
     }
 
@@ -241,6 +238,46 @@ impl Line {
                     .collect::<Vec<_>>()
                     .join(", "),
             })
+    }
+}
+
+/// A deserialization error, named by its key (a `[[section]]`'s by its id, like the validation's
+/// errors); `toml`'s own message where the text is not TOML or the key cannot be found.
+fn parse_error(text: &str, source: &Path, e: &toml::de::Error) -> LineError {
+    use crate::toml_path::{locate, string_at, KeyPath, Segment};
+    let file = source.to_path_buf();
+    let Some(at) = locate(text, e) else {
+        return LineError::Parse {
+            file,
+            message: e.to_string().trim_end().to_string(),
+        };
+    };
+    if let [Segment::Key(s), Segment::Index(i), rest @ ..] = at.path.0.as_slice() {
+        if s == "section" {
+            let id_path = [
+                Segment::Key("section".into()),
+                Segment::Index(*i),
+                Segment::Key("id".into()),
+            ];
+            let id = string_at(text, &id_path).unwrap_or_else(|| format!("#{}", i + 1));
+            let key = if rest.is_empty() {
+                "[[section]]".to_string()
+            } else {
+                KeyPath(rest.to_vec()).to_string()
+            };
+            return LineError::Invalid {
+                file,
+                section: Some(id),
+                key,
+                problem: at.problem,
+            };
+        }
+    }
+    LineError::Invalid {
+        file,
+        section: None,
+        key: at.path.to_string(),
+        problem: at.problem,
     }
 }
 

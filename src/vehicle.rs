@@ -135,27 +135,28 @@ impl Vehicle {
 
     /// Forces and efficiencies must stay physical over the whole speed range the line allows.
     fn check_envelopes(&self, err: &impl Fn(&str, String) -> LineError) -> Result<(), LineError> {
-        let top = kmh_to_mps(self.raw.max_line_speed_kmh);
+        let top_kmh = self.raw.max_line_speed_kmh;
+        let top = kmh_to_mps(top_kmh);
         for i in 0..=1400 {
             let v = top * i as f64 / 1400.0;
             let v_kmh = mps_to_kmh(v);
             if self.max_traction_kn(v) <= 0.0 {
                 return Err(err(
                     "traction_quadratic_kn",
-                    format!("maximum traction force is not positive at {v_kmh:.1} km/h"),
+                    format!("maximum traction force is not positive at {v_kmh:.1} km/h (the speed range is max_line_speed_kmh = {top_kmh})"),
                 ));
             }
             if self.max_braking_kn(v) <= 0.0 {
                 return Err(err(
                     "braking_high_speed_kn",
-                    format!("maximum braking force is not positive at {v_kmh:.1} km/h"),
+                    format!("maximum braking force is not positive at {v_kmh:.1} km/h (the speed range is max_line_speed_kmh = {top_kmh})"),
                 ));
             }
             let eta = self.motor_efficiency(v);
             if !(eta > 0.0 && eta <= 1.0) {
                 return Err(err(
                     "motor_eta_exp",
-                    format!("motor efficiency {eta:.4} at {v_kmh:.1} km/h is outside (0, 1]"),
+                    format!("motor efficiency {eta:.4} at {v_kmh:.1} km/h is outside (0, 1] (the speed range is max_line_speed_kmh = {top_kmh})"),
                 ));
             }
             let eta_b = self.regen_efficiency(v);
@@ -163,7 +164,7 @@ impl Vehicle {
                 return Err(err(
                     "regen_eta_exp",
                     format!(
-                        "regenerative efficiency {eta_b:.4} at {v_kmh:.1} km/h is outside [0, 1]"
+                        "regenerative efficiency {eta_b:.4} at {v_kmh:.1} km/h is outside [0, 1] (the speed range is max_line_speed_kmh = {top_kmh})"
                     ),
                 ));
             }

@@ -268,10 +268,19 @@ impl Plan {
 
     /// Parses and validates pipeline text; `file` names it in errors and anchors the line path.
     pub fn parse(text: &str, file: &Path) -> Result<Plan, PipelineError> {
-        let raw: RawPipeline = toml::from_str(text).map_err(|e| PipelineError::Parse {
-            file: file.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        // Named by its key where it has one (a multi-line array's element does not show it).
+        let raw: RawPipeline =
+            toml::from_str(text).map_err(|e| match crate::toml_path::locate(text, &e) {
+                Some(at) => PipelineError::Invalid {
+                    file: file.to_path_buf(),
+                    key: at.path.to_string(),
+                    problem: at.problem,
+                },
+                None => PipelineError::Parse {
+                    file: file.to_path_buf(),
+                    message: e.to_string().trim_end().to_string(),
+                },
+            })?;
         Validator { file }.plan(raw)
     }
 }
