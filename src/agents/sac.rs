@@ -167,6 +167,8 @@ pub struct SacGradients {
     pub q1: MlpGrads,
     pub q2: MlpGrads,
     pub v: MlpGrads,
+    /// Gradient of the temperature loss with respect to `log alpha` (0 for a fixed alpha).
+    pub d_log_alpha: f32,
 }
 
 /// One squashed-Gaussian sample: the action, its log-probability and whether log_std was clamped.
@@ -391,10 +393,11 @@ impl<N: Network> Sac<N> {
     pub fn gradients_on(&mut self, batch: &Minibatch, eps: &Array1<f32>) -> SacGradients {
         self.work.batch.clone_from(batch);
         self.work.eps.clone_from(eps);
-        let (stats, _) = self.gradients();
+        let (stats, d_log_alpha) = self.gradients();
         let (n, w) = (&self.nets, &self.work);
         SacGradients {
             stats,
+            d_log_alpha,
             policy: n.policy.grads_to_mlp(&w.policy_grads),
             q1: n.q1.grads_to_mlp(&w.q1_grads),
             q2: n.q2.grads_to_mlp(&w.q2_grads),
