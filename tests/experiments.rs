@@ -126,6 +126,14 @@ fn assert_supervised(steps: &[RecordBatch]) {
     }
 }
 
+/// Every recorded step of a shielded cell under the static limit, checked from the steps table
+/// and the line data without the shield ([`pipeline_support::limit`]).
+fn assert_under_limit(cell: &Path, section: &str) {
+    let line = Line::shipped();
+    let c = pipeline_support::limit::assert_steps_under_limit(cell, line.section(section).unwrap());
+    assert!(c.steps > 0, "{}", cell.display());
+}
+
 fn assert_figure(dir: &Path, stem: &str) {
     let png = dir.join(format!("{stem}.png"));
     let (w, h) = inspect::png_size(&png).unwrap_or_else(|| panic!("{}", png.display()));
@@ -172,6 +180,7 @@ fn transfer_deploys_one_trained_actor_on_every_target_with_the_noise_test() {
         // All-1 behind the shield is corrected wherever traction would leave W.
         assert!(noise_mean > 0.0, "{protects:?}");
         assert_supervised(&table(&cell, "steps"));
+        assert_under_limit(&cell, target);
 
         let num = &target[3..];
         let row = inspect::csv_row(&a.join("tables/table5.csv"), &[num, "Up"])
@@ -212,6 +221,9 @@ fn robustness_disturbs_the_trained_policy_and_the_report_draws_the_pccs() {
     };
     let original = table(&cell("0", "0"), "steps");
     let disturbed = table(&cell("0.5", "0.5"), "steps");
+    for (e, d) in [("0", "0"), ("0.2", "0.5"), ("0.5", "0.5")] {
+        assert_under_limit(&cell(e, d), "up-1");
+    }
     assert_supervised(&original);
     assert_supervised(&disturbed);
     // Execution only; same policy, so every difference comes from the disturbance.
@@ -289,6 +301,10 @@ fn basic_shielded_cells_record_the_supervision_curve() {
         )
     };
     assert_supervised(&steps("ddpg", "shield"));
+    assert_under_limit(
+        &results.join("experiment=basic/algo=ddpg/variant=shield/section=up-1/seed=1"),
+        "up-1",
+    );
     for (algo, variant) in [("ddpg", "drl"), ("flat-out", "none")] {
         let sup = f64s(&steps(algo, variant), "supervision_kmh");
         assert!(sup.iter().all(|s| s.is_nan()), "{algo} {variant}");

@@ -2,6 +2,8 @@
 //! reading the results tree back.
 #![allow(dead_code)]
 
+pub mod limit;
+
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
