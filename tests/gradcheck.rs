@@ -326,11 +326,12 @@ fn sac_value_q_policy_and_temperature_gradients_match_f64_finite_differences() {
             < 1e-3 * pi_loss(&policy).abs().max(1.0)
     );
 
-    let mut counts = Vec::new();
-    counts.push(check("sac V", &v, &g.v, &mut rng, v_loss));
-    counts.push(check("sac Q1", &q1, &g.q1, &mut rng, q_loss));
-    counts.push(check("sac Q2", &q2, &g.q2, &mut rng, q_loss));
-    counts.push(check("sac policy", &policy, &g.policy, &mut rng, pi_loss));
+    let counts = [
+        check("sac V", &v, &g.v, &mut rng, v_loss),
+        check("sac Q1", &q1, &g.q1, &mut rng, q_loss),
+        check("sac Q2", &q2, &g.q2, &mut rng, q_loss),
+        check("sac policy", &policy, &g.policy, &mut rng, pi_loss),
+    ];
     for (n, z) in counts {
         assert!(z * 3 >= n * 2, "mostly non-zero: {z}/{n}");
     }

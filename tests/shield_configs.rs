@@ -94,10 +94,12 @@ fn lowered_line() -> Line {
     Line::parse(&text, std::path::Path::new("lowered-line.toml")).unwrap()
 }
 
+/// A section and its shield.
+type Built = Arc<(Section, Shield)>;
+
 /// The shield of `config` on section `section` (index into the line), built once.
-fn shield(config: Config, section: usize) -> Arc<(Section, Shield)> {
-    static CACHE: OnceLock<Mutex<HashMap<(Config, usize), Arc<(Section, Shield)>>>> =
-        OnceLock::new();
+fn shield(config: Config, section: usize) -> Built {
+    static CACHE: OnceLock<Mutex<HashMap<(Config, usize), Built>>> = OnceLock::new();
     let cache = CACHE.get_or_init(Default::default);
     if let Some(s) = cache.lock().unwrap().get(&(config, section)) {
         return s.clone();

@@ -113,13 +113,15 @@ pub fn step_excess(section: &Section, x0: f64, v0: f64, x1: f64, v1: f64) -> (f6
     (worst, ratio, inside)
 }
 
+/// One step: (step, x_start, x_end, v_start, v_end).
+type Row = (u32, f64, f64, f64, f64);
+
 /// Every recorded episode of the cell at `cell` on `section`: contiguous steps from rest at 0 to
 /// rest at (or short of) the stopping point, and every step under the static limit by the chord
 /// check. Panics with the step on a breach; returns what it covered.
 pub fn assert_steps_under_limit(cell: &Path, section: &Section) -> Coverage {
     let batches = read_batches(&cell.join("steps.parquet"));
-    // (phase, episode) -> [(step, x0, x1, v0, v1)]
-    let mut episodes: BTreeMap<(String, u32), Vec<(u32, f64, f64, f64, f64)>> = BTreeMap::new();
+    let mut episodes: BTreeMap<(String, u32), Vec<Row>> = BTreeMap::new();
     for b in &batches {
         let (phase, episode, step) = (
             dict_strings(b, "phase"),
