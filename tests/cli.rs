@@ -150,7 +150,8 @@ fn shield_audit_reports_every_section_and_no_overspeed() {
         .collect();
     assert_eq!(rows.len(), 16, "{text}");
     assert!(
-        text.contains(" 0 overspeed events, 0 violations in all"),
+        text.contains("0 overspeed events (environment), 0 limit breaches (independent check)")
+            && text.contains(" 0 violations in all"),
         "{text}"
     );
 }
