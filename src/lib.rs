@@ -5,6 +5,7 @@
 //!
 //! The modules follow the paper's framework figure (`fig:framework`), lowest layer first; a module
 //! imports only the ones above it in this list (`tests/layers.rs` checks it):
+//! - [`toml_path`]: which key a TOML error is about (for the line and pipeline parsers);
 //! - [`sim`]: the line, the train and the distance-stepped MDP (section III.E);
 //! - [`fixtures`]: deterministic action streams and the searching tree's largest case, shared
 //!   by audits, tests and benchmarks;
@@ -18,6 +19,8 @@
 //! - [`bench`]: the user-facing benchmarks.
 //!
 //! See ARCHITECTURE.md for the map and the invariants.
+
+pub mod toml_path;
 
 pub mod sim;
 

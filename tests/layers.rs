@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 /// Lowest layer first; a module may import only modules before it.
 const LAYERS: &[&str] = &[
+    "toml_path",
     "sim",
     "fixtures",
     "nn",
@@ -125,7 +126,7 @@ fn the_simulator_knows_nothing_of_learning_shields_pipelines_or_writing_files() 
     for file in files.iter().filter(|f| f.starts_with(src.join("sim"))) {
         let code = production_code(&std::fs::read_to_string(file).unwrap());
         for used in crate_modules(&code) {
-            if used != "sim" {
+            if used != "sim" && used != "toml_path" {
                 violations.push(format!("{}: names crate::{used}", file.display()));
             }
         }
