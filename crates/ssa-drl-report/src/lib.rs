@@ -7,16 +7,22 @@
 //! values a caller may pass, e.g. the scheduled time), so editing the simulator never recompiles
 //! polars code. Every table and figure is a function of the loaded [`Results`]; kinds of
 //! experiment absent from the results are skipped with a one-line note, not an error.
+//!
+//! The paper's published numbers ([`paper`], a data file compiled in) stand beside ours in the
+//! `paper-vs-ours` tables ([`compare`]), each claim with a verdict from our results.
 
+pub mod compare;
 pub mod figures;
 pub mod inspect;
 mod load;
+pub mod paper;
 pub mod stats;
 pub mod table;
 pub mod tables;
 
 use std::path::{Path, PathBuf};
 
+pub use compare::{optimum_targets, OptimumAt, OptimumTarget, OptimumValue};
 pub use load::{CellRow, Results};
 
 #[derive(Debug, thiserror::Error)]
@@ -64,6 +70,9 @@ pub struct Options {
     /// PNG and SVG figures (usually `figures/<pipeline>/`).
     pub figures_dir: PathBuf,
     pub references: Vec<SectionRef>,
+    /// DP optima at the controllers' running times ([`optimum_targets`] says which), computed
+    /// by the caller: the `optimality-gap` table and table4's gap column need them.
+    pub optima: Vec<OptimumAt>,
 }
 
 impl Options {
@@ -89,6 +98,7 @@ impl Options {
             tables_dir: results.join("tables"),
             figures_dir,
             references: Vec::new(),
+            optima: Vec::new(),
         }
     }
 }
@@ -108,7 +118,11 @@ pub enum Outcome {
 
 /// Loads `results` and writes every table and figure the data allows.
 pub fn report(results: &Path, options: &Options) -> Result<Summary, ReportError> {
-    let data = Results::load(results)?;
+    report_loaded(&Results::load(results)?, options)
+}
+
+/// [`report`] of results already loaded (a caller that first asked for [`optimum_targets`]).
+pub fn report_loaded(data: &Results, options: &Options) -> Result<Summary, ReportError> {
     table::remove_leftovers(&options.tables_dir)?;
     table::remove_leftovers(&options.figures_dir)?;
     let mut summary = Summary::default();
@@ -116,10 +130,13 @@ pub fn report(results: &Path, options: &Options) -> Result<Summary, ReportError>
         Outcome::Written(files) => summary.written.extend(files),
         Outcome::Skipped(why) => summary.skipped.push(format!("{name}: skipped: {why}")),
     };
-    for (name, outcome) in tables::write_all(&data, options)? {
+    for (name, outcome) in tables::write_all(data, options)? {
         record(name, outcome);
     }
-    for (name, outcome) in figures::draw_all(&data, &options.figures_dir)? {
+    for (name, outcome) in compare::write_all(data, options)? {
+        record(name, outcome);
+    }
+    for (name, outcome) in figures::draw_all(data, &options.figures_dir)? {
         record(name, outcome);
     }
     Ok(summary)

@@ -73,13 +73,14 @@ pub fn pcc(a: &[f64], b: &[f64]) -> Option<f64> {
     Some(cov / (va * vb).sqrt())
 }
 
-/// The paper's comparison of protect times: |(|SSA| - |Sh|) / |Sh|| x 100 (%). None when the
-/// Shield-DRL count is 0 (no decline can be stated).
+/// The decline of protect times from Shield-DRL to SSA-DRL, (|Sh| - |SSA|) / |Sh| x 100 (%),
+/// signed: negative where SSA-DRL protects more. The paper's comparison (`tablecompare`) is its
+/// absolute value, which hides that case. None when the Shield-DRL count is 0.
 pub fn decline_percent(ssa: f64, shield: f64) -> Option<f64> {
     if shield == 0.0 {
         return None;
     }
-    Some(((ssa.abs() - shield.abs()) / shield.abs()).abs() * 100.0)
+    Some((shield.abs() - ssa.abs()) / shield.abs() * 100.0)
 }
 
 #[cfg(test)]
@@ -112,6 +113,8 @@ mod tests {
         assert_eq!(pcc(&[1.0, 1.0], &[1.0, 2.0]), None);
         // The paper's Table tablecompare, section 1 up, SAC training: 24.18 vs 24.69 -> 2.06 %.
         assert!((decline_percent(24.18, 24.69).unwrap() - 2.07).abs() < 0.01);
+        // SSA-DRL protecting more is a negative decline, not the paper's positive |...|.
+        assert_eq!(decline_percent(15.0, 10.0), Some(-50.0));
         assert_eq!(decline_percent(1.0, 0.0), None);
     }
 }

@@ -14,6 +14,8 @@ pub struct Table {
     pub caption: String,
     pub header: Vec<String>,
     pub rows: Vec<Vec<String>>,
+    /// Notes under the table (Markdown and LaTeX; the CSV stays one header and its rows).
+    pub notes: Vec<String>,
 }
 
 impl Table {
@@ -23,6 +25,7 @@ impl Table {
             caption: caption.to_string(),
             header,
             rows: Vec::new(),
+            notes: Vec::new(),
         }
     }
 
@@ -39,6 +42,12 @@ impl Table {
         out += &format!("|{}\n", "---|".repeat(self.header.len()));
         for row in &self.rows {
             out += &line(row);
+        }
+        if !self.notes.is_empty() {
+            out += "\n";
+            for note in &self.notes {
+                out += &format!("- {note}\n");
+            }
         }
         out
     }
@@ -63,7 +72,11 @@ impl Table {
         for row in &self.rows {
             out += &line(row);
         }
-        out += "\\hline\n\\end{tabular}\n\\end{table*}\n";
+        out += "\\hline\n\\end{tabular}\n";
+        for note in &self.notes {
+            out += &format!("\\par\\footnotesize {}\n", latex(note));
+        }
+        out += "\\end{table*}\n";
         out
     }
 
@@ -192,5 +205,13 @@ mod tests {
         assert!(tex.contains("Energy \\& time"), "{tex}");
         assert_eq!(t.to_csv(), "a_b,x\n1.00 ± 0.50,\"p,q\"\n");
         assert_eq!(t.cell(0, "x"), Some("p,q"));
+        t.notes.push("n = 2 seeds".into());
+        assert!(t
+            .to_markdown()
+            .ends_with("| 1.00 ± 0.50 | p,q |\n\n- n = 2 seeds\n"));
+        assert!(t
+            .to_latex()
+            .contains("\\end{tabular}\n\\par\\footnotesize n = 2 seeds\n"));
+        assert_eq!(t.to_csv(), "a_b,x\n1.00 ± 0.50,\"p,q\"\n");
     }
 }

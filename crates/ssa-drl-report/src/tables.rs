@@ -1,6 +1,6 @@
 //! The paper's tables from the results: `table4` (basic simulation: time, energy, overspeed per
-//! algorithm), `tablecompare` (protect times SSA-DRL vs Shield-DRL with the paper's comparison
-//! |(|SSA| - |Sh|) / |Sh|| x 100), `table5` (transferability) and `cells` (every cell's status,
+//! algorithm), `tablecompare` (protect times SSA-DRL vs Shield-DRL with the decline
+//! (|Sh| - |SSA|) / |Sh| x 100, signed: the paper prints its absolute value), `table5` (transferability) and `cells` (every cell's status,
 //! key and wall time). Aggregations are polars group-bys over the loaded frames; each function
 //! returns the table, or why the results cannot give it.
 
@@ -59,7 +59,7 @@ pub fn section_order(id: &str) -> (u32, u8, String) {
 }
 
 /// "Up"/"Down" and the section number of an id like `down-5`.
-fn split_section(id: &str) -> (String, String) {
+pub(crate) fn split_section(id: &str) -> (String, String) {
     match id.split_once('-') {
         Some((dir, num)) => {
             let mut d = dir.to_string();
@@ -291,7 +291,8 @@ pub fn table4(data: &Results, refs: &[SectionRef]) -> Result<Result<Table, Strin
 
 /// The protect-times comparison: mean protect times (shield interventions) per episode in
 /// training and execution, SSA-DRL vs Shield-DRL for every algorithm that has both, and the
-/// paper's comparison |(|SSA| - |Sh|) / |Sh|| x 100 (%).
+/// reduction (|Sh| - |SSA|) / |Sh| x 100 (%), signed: negative where SSA-DRL protects more (the
+/// paper's comparison |(|SSA| - |Sh|) / |Sh|| x 100 is its absolute value and hides that).
 pub fn tablecompare(data: &Results) -> Result<Result<Table, String>, ReportError> {
     let Some(episodes) = &data.episodes else {
         return Ok(Err("no episodes table".into()));
@@ -318,12 +319,13 @@ pub fn tablecompare(data: &Results) -> Result<Result<Table, String>, ReportError
     for a in &algos {
         header.push(format!("{} protect times", label(a, "ssa")));
         header.push(format!("{} protect times", label(a, "shield")));
-        header.push(format!("{} comparison (%)", a.to_uppercase()));
+        header.push(format!("{} reduction (%)", a.to_uppercase()));
     }
     let mut table = Table::new(
         "tablecompare",
         "The protect times comparison between SSA-DRL and Shield-DRL: mean shield interventions \
-         per episode; comparison = |(|SSA-DRL| - |Sh-DRL|) / |Sh-DRL|| x 100",
+         per episode; reduction = (|Sh-DRL| - |SSA-DRL|) / |Sh-DRL| x 100, signed: negative \
+         where SSA-DRL protects more (the paper's comparison is its absolute value)",
         header,
     );
     for section in sections(&df) {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
 use ssa_drl_report::inspect;
-use ssa_drl_report::{report, Options, SectionRef};
+use ssa_drl_report::{report, OptimumAt, OptimumValue, Options, SectionRef};
 
 const STEPS: usize = 30;
 const DX_M: f64 = 50.0;
@@ -293,6 +293,15 @@ fn every_table_and_figure_from_a_synthetic_tree() {
         recorded_traction_kwh: Some(51.56),
         min_running_time_s: Some(80.25),
     }];
+    // The DP optimum (which the CLI computes) at SSA-SAC up-1's mean running time: 102 s.
+    options.optima = vec![OptimumAt {
+        section: "up-1".into(),
+        time_limit_s: 102.0,
+        result: Ok(OptimumValue {
+            energy_net_kwh: 17.0,
+            running_time_s: 101.99,
+        }),
+    }];
     assert_eq!(options.figures_dir, dir.join("figures").join("synthetic"));
     let summary = report(&root, &options).unwrap();
     assert!(summary.skipped.is_empty(), "{:?}", summary.skipped);
@@ -320,7 +329,19 @@ fn every_table_and_figure_from_a_synthetic_tree() {
             "{stem}.svg"
         );
     }
-    for table in ["table4", "tablecompare", "table5", "cells"] {
+    for table in [
+        "table4",
+        "tablecompare",
+        "table5",
+        "cells",
+        "paper-vs-ours",
+        "paper-vs-ours-table4",
+        "paper-vs-ours-tablecompare",
+        "paper-vs-ours-table5",
+        "paper-vs-ours-robustness",
+        "paper-vs-ours-adexp",
+        "optimality-gap",
+    ] {
         for ext in ["md", "tex", "csv"] {
             assert!(
                 options.tables_dir.join(format!("{table}.{ext}")).is_file(),
@@ -362,6 +383,14 @@ fn every_table_and_figure_from_a_synthetic_tree() {
         )
     );
     assert_eq!(get(&row, "Overspeed counts SSA-SAC"), "0");
+    let gap = csv_row(
+        &options.tables_dir.join("optimality-gap.csv"),
+        &["1", "Up", "SSA-SAC"],
+    );
+    assert_eq!(
+        get(&gap, "Above the optimum (kWh)"),
+        format!("{:.2}", mean(&energies) - 17.0)
+    );
     // A section without reference values shows a dash there.
     assert_eq!(
         get(
@@ -371,7 +400,7 @@ fn every_table_and_figure_from_a_synthetic_tree() {
         "—"
     );
 
-    // tablecompare, section 1 down, training: mean interventions and the paper's comparison.
+    // tablecompare, section 1 down, training: mean interventions and the signed reduction.
     let protect = |variant: &str, phase: &str, n: u32| {
         let v: Vec<f64> = [1u64, 2]
             .iter()
@@ -391,8 +420,8 @@ fn every_table_and_figure_from_a_synthetic_tree() {
         assert_eq!(get(&row, "SSA-SAC protect times"), format!("{ssa:.2}"));
         assert_eq!(get(&row, "Sh-SAC protect times"), format!("{sh:.2}"));
         assert_eq!(
-            get(&row, "SAC comparison (%)"),
-            format!("{:.2}", ((ssa - sh) / sh).abs() * 100.0)
+            get(&row, "SAC reduction (%)"),
+            format!("{:.2}", (sh - ssa) / sh * 100.0)
         );
     }
 
