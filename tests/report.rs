@@ -377,8 +377,8 @@ fn every_figure_and_table_from_a_synthetic_tree() {
             get(&row, "Sh-SAC protect times"),
             format!("{:.2}", m("shield"))
         );
-        let decline = ((m("ssa") - m("shield")) / m("shield")).abs() * 100.0;
-        assert_eq!(get(&row, "SAC comparison (%)"), format!("{decline:.2}"));
+        let decline = (m("shield") - m("ssa")) / m("shield") * 100.0;
+        assert_eq!(get(&row, "SAC reduction (%)"), format!("{decline:.2}"));
     }
     let row = csv_row(&tables.join("table5.csv"), &["2", "Up"]);
     assert_eq!(get(&row, "Actor"), "SSA-DDPG");

@@ -1,14 +1,19 @@
 //! `ssa-drl report <results dir>`: rebuilds the paper's tables and figures from a pipeline's
 //! Parquet results alone (the `ssa-drl-report` crate); `run` calls it when a run ends. The line
 //! file gives only the reference columns of table4 (scheduled time, recorded energy, minimum
-//! running time), never results.
+//! running time), never results; the library's DP gives the optimum at each controller's running
+//! time (`optimality-gap`), which the report crate cannot compute itself.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use rayon::prelude::*;
+use ssa_drl::env::EnvConfig;
 use ssa_drl::line::Line;
+use ssa_drl::optimal::{solve, OptimalConfig, TimeLimit};
+use ssa_drl::pipeline::cell::CellState;
 use ssa_drl::reference::schedule_check;
-use ssa_drl_report::{Options, SectionRef};
+use ssa_drl_report::{OptimumAt, OptimumTarget, OptimumValue, Options, Results, SectionRef};
 
 #[derive(Debug, clap::Args)]
 pub struct ReportArgs {
@@ -50,10 +55,56 @@ pub fn references(line: &Line) -> Vec<SectionRef> {
         .collect()
 }
 
+/// The DP optimum at every running time the report asks for ([`ssa_drl_report::optimum_targets`]),
+/// in the environment of the cell it names, solved in parallel. A target the DP cannot meet (or
+/// whose cell or section cannot be read) carries the reason instead.
+pub fn optima(line: &Line, targets: &[OptimumTarget]) -> Vec<OptimumAt> {
+    targets
+        .par_iter()
+        .map(|t| OptimumAt {
+            section: t.section.clone(),
+            time_limit_s: t.time_limit_s,
+            result: optimum(line, t).map_err(|e| format!("{e:#}")),
+        })
+        .collect()
+}
+
+fn optimum(line: &Line, t: &OptimumTarget) -> anyhow::Result<OptimumValue> {
+    let section = line.section(&t.section)?;
+    let config = OptimalConfig {
+        env: cell_env(&t.cell_dir)?,
+        time: TimeLimit::Fixed(t.time_limit_s),
+        ..OptimalConfig::default()
+    };
+    let s = solve(section, line.vehicle(), &config)?;
+    Ok(OptimumValue {
+        energy_net_kwh: s.energy_net_kwh(),
+        running_time_s: s.running_time_s(),
+    })
+}
+
+/// The environment settings in a cell's `_cell.toml` (its resolved config's `[env]`).
+fn cell_env(dir: &Path) -> anyhow::Result<EnvConfig> {
+    #[derive(serde::Deserialize)]
+    struct EnvOnly {
+        #[serde(default)]
+        env: EnvConfig,
+    }
+    let file = dir.join(ssa_drl::pipeline::cell::STATE_FILE);
+    let state = CellState::read(dir)
+        .ok_or_else(|| anyhow::anyhow!("{}: missing", file.display()))?
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    let config: EnvOnly = toml::from_str(&state.config)
+        .map_err(|e| anyhow::anyhow!("{}: config: {e}", file.display()))?;
+    Ok(config.env)
+}
+
 /// Writes the report of `results` and prints what it wrote and skipped.
 pub fn report(results: &Path, line: &Line, mut options: Options) -> anyhow::Result<()> {
     options.references = references(line);
-    let summary = ssa_drl_report::report(results, &options)?;
+    let data = Results::load(results)?;
+    options.optima = optima(line, &ssa_drl_report::optimum_targets(&data)?);
+    let summary = ssa_drl_report::report_loaded(&data, &options)?;
     for note in &summary.skipped {
         println!("note: {note}");
     }
