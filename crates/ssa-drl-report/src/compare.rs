@@ -1935,11 +1935,21 @@ fn transfer_claims(ctx: &Context, rows: &mut Vec<ClaimRow>) -> Result<(), Report
             .filter(|r| paper.table5.transferable.contains(&r.section))
             .map(|r| r.section.clone())
             .collect();
+        // The paper's experiment: the section-8 actor of the target's direction (any source
+        // where the results name none).
         let mine: Vec<(&String, &TransferOurs)> = ours
             .iter()
-            .filter(|((_, a), _)| a.split('|').next() == Some(algo))
+            .filter(|((target, a), _)| {
+                let (a, source) = a.split_once('|').unwrap_or((a.as_str(), ""));
+                let dir = target.split('-').next().unwrap_or("");
+                a == algo && (source.is_empty() || source == format!("{dir}-8"))
+            })
             .map(|((s, _), o)| (s, o))
             .collect();
+        let all_sources = ours
+            .keys()
+            .filter(|(_, a)| a.split('|').next() == Some(algo))
+            .count();
         let yes: Vec<String> = mine
             .iter()
             .filter(|(_, o)| o.transferable() == "yes")
@@ -1958,7 +1968,11 @@ fn transfer_claims(ctx: &Context, rows: &mut Vec<ClaimRow>) -> Result<(), Report
             scope: format!("{} section-8 actor on sections 1-7", label(algo, "ssa")),
             paper: format!("transferable on {}", list(&paper_yes)),
             ours: if mine.is_empty() {
-                NOT_RUN.into()
+                if all_sources > 0 {
+                    format!("{NOT_RUN} from section 8 ({all_sources} targets from other sources)")
+                } else {
+                    NOT_RUN.into()
+                }
             } else {
                 format!(
                     "transferable on {} of {} targets run: {}",
@@ -2006,9 +2020,15 @@ fn transfer_claims(ctx: &Context, rows: &mut Vec<ClaimRow>) -> Result<(), Report
             .filter(|(_, v)| v.sum() > 0.0)
             .map(|(k, v)| format!("{} ({:.0})", k[0], v.sum()))
             .collect();
-        let above = mine
+        // Any source: the all-1 sequence does not depend on the actor it runs behind.
+        let any: Vec<&TransferOurs> = ours
             .iter()
-            .filter(|(_, o)| {
+            .filter(|((_, a), _)| a.split('|').next() == Some(algo))
+            .map(|(_, o)| o)
+            .collect();
+        let above = any
+            .iter()
+            .filter(|o| {
                 o.noise
                     .as_ref()
                     .and_then(SeedValues::mean)
@@ -2038,7 +2058,7 @@ fn transfer_claims(ctx: &Context, rows: &mut Vec<ClaimRow>) -> Result<(), Report
                      protect counts in {above} of {}",
                     n - not_stopped.len(),
                     list(&overs),
-                    mine.len()
+                    any.len()
                 )
             },
             verdict: if n == 0 {

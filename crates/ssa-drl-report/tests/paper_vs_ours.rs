@@ -200,6 +200,11 @@ fn tree(root: &Path) {
     parts[0].1 = "transfer";
     parts.push(("source_section", "up-8"));
     write_cell(root, &parts, &t, None);
+    // A SAC actor from another source (down-6): not the paper's experiment for the claim.
+    let mut parts = basic("sac", "ssa", "down-1", "1");
+    parts[0].1 = "transfer";
+    parts.push(("source_section", "down-6"));
+    write_cell(root, &parts, &t, None);
     // Robustness: SSA-DDPG on up-1, original and two disturbed cells: the speed keeps its shape,
     // the action of the strongly disturbed cell alternates (PCC far below 0.7).
     let trap = trapezoid(12.0);
@@ -376,6 +381,12 @@ fn paper_vs_ours_verdicts_on_a_tree_with_known_answers() {
     );
     let r = claim("transferability", "SSA-SAC");
     assert_eq!(get(&r, "Verdict"), NOT_RUN);
+    assert_eq!(
+        get(&r, "Ours"),
+        "not run from section 8 (1 targets from other sources)"
+    );
+    let r = claim("noise-test", "SSA-SAC");
+    assert_eq!(get(&r, "Verdict"), HOLDS);
     let r = claim("noise-test", "SSA-DDPG");
     assert_eq!(get(&r, "Verdict"), HOLDS);
     let r = claim("robustness-pcc", "speed");
