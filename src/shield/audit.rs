@@ -63,7 +63,7 @@ pub enum Source {
 }
 
 impl Source {
-    pub const ALL: [Source; 9] = [
+    pub const ALL: [Source; 10] = [
         Source::Random,
         Source::ConstantPlus,
         Source::ConstantMinus,
