@@ -5,10 +5,10 @@
 //! coasting step at the floor, 40 m at 1 km/h, 145 s. With the creep exemption (the default) the
 //! changeover is direct; with `creep_speed_kmh = 0` or the strict spec it is the old behaviour.
 
-use ssa_drl::sim::env::{EnvConfig, EnvState, Mode, TrainEnv};
-use ssa_drl::sim::line::Line;
 use ssa_drl::shield::ltl::STRICT_SWITCHING_SPEC;
 use ssa_drl::shield::{Shield, ShieldConfig, ShieldState, Verdict};
+use ssa_drl::sim::env::{EnvConfig, EnvState, Mode, TrainEnv};
+use ssa_drl::sim::line::Line;
 use ssa_drl::sim::units::kmh_to_mps;
 
 fn shield_with(section: &str, env: &EnvConfig, spec: Option<&str>) -> Shield {

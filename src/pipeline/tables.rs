@@ -310,7 +310,8 @@ fn phase_s<'a>(
     rows: &'a [TimingRow],
     f: impl Fn(&PhaseTimes) -> f64 + 'a,
 ) -> impl Iterator<Item = f64> + 'a {
-    rows.iter().map(move |r| r.phases.as_ref().map_or(f64::NAN, &f))
+    rows.iter()
+        .map(move |r| r.phases.as_ref().map_or(f64::NAN, &f))
 }
 
 /// One phase's count per row; 0 where the runner is not instrumented.
