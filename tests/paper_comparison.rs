@@ -8,6 +8,7 @@
 mod pipeline_support;
 
 use std::fs;
+use std::path::Path;
 use std::process::Command;
 
 use pipeline_support::*;
@@ -17,88 +18,7 @@ use ssa_drl_report::inspect;
 /// protect times (tablecompare, every section/algo/phase), the signed reduction and its verdict;
 /// table4's SSA running time and summed overspeed; the optimality gap's net energy and its
 /// difference to the optimum the table states. Prints "paper-vs-ours ok N" with the cells checked.
-const CHECK: &str = r#"
-import sys, csv, math, duckdb
-root, tables = sys.argv[1], sys.argv[2]
-ep = f"read_parquet('{root}/**/episodes.parquet', hive_partitioning = true)"
-
-def rows(name):
-    with open(f"{tables}/{name}.csv", newline="") as f:
-        return list(csv.DictReader(f))
-
-def num(cell):
-    return float(cell.split(" ± ")[0])
-
-def std(cell):
-    return float(cell.split(" ± ")[1]) if " ± " in cell else None
-
-def close(a, b, what):
-    assert abs(a - b) <= 0.0051, (what, a, b)
-
-checked = 0
-protect = {}
-for section, algo, variant, phase, mean, sd, n in duckdb.sql(f"""
-    with s as (select section, algo, variant, phase, seed, avg(interventions) v from {ep}
-               where experiment = 'basic' and variant in ('ssa', 'shield') group by all)
-    select section, algo, variant, phase, avg(v), stddev_samp(v), count(*) from s group by all
-""").fetchall():
-    protect[(section, algo, variant, phase)] = (mean, sd, n)
-process = {"training": "Train", "execution": "Execution"}
-table = {(r["Section"], r["Direction"], r["Process"], r["Algorithm"]): r
-         for r in rows("paper-vs-ours-tablecompare")}
-for (section, algo, variant, phase), (mean, sd, n) in protect.items():
-    if variant != "ssa":
-        continue
-    direction, number = section.split("-")
-    r = table[(number, direction.capitalize(), process[phase], algo.upper())]
-    sh_mean, sh_sd, _ = protect[(section, algo, "shield", phase)]
-    close(num(r["SSA-DRL ours"]), mean, (section, algo, phase, "ssa"))
-    close(std(r["SSA-DRL ours"]), sd, (section, algo, phase, "ssa std"))
-    close(num(r["Sh-DRL ours"]), sh_mean, (section, algo, phase, "shield"))
-    assert r["Seeds"] == str(n), r
-    if sh_mean > 0:
-        reduction = (sh_mean - mean) / sh_mean * 100
-        close(float(r["Reduction (%) ours"]), reduction, (section, algo, phase, "reduction"))
-    verdict = r["Verdict: SSA-DRL protects less"]
-    assert verdict.startswith("holds" if mean < sh_mean else "does not hold"), (r, mean, sh_mean)
-    checked += 1
-
-t4 = {(r["Section"], r["Direction"], r["Algorithm"]): r for r in rows("paper-vs-ours-table4")}
-for section, algo, mean, sd, n in duckdb.sql(f"""
-    with s as (select section, algo, seed, avg(running_time_s) v from {ep}
-               where experiment = 'basic' and variant = 'ssa' and phase = 'execution' group by all)
-    select section, algo, avg(v), stddev_samp(v), count(*) from s group by all
-""").fetchall():
-    direction, number = section.split("-")
-    r = t4[(number, direction.capitalize(), "SSA-" + algo.upper())]
-    close(num(r["Time (s) ours"]), mean, (section, algo, "time"))
-    close(std(r["Time (s) ours"]), sd, (section, algo, "time std"))
-    assert r["Seeds"] == str(n), r
-    over = duckdb.sql(f"""select sum(overspeed_steps) from {ep} where experiment = 'basic'
-        and variant = 'ssa' and section = '{section}' and algo = '{algo}'""").fetchall()[0][0]
-    assert r["Overspeed ours"] == str(int(over)), (r, over)
-    checked += 1
-
-gap = {(r["Section"], r["Direction"], r["Controller"]): r for r in rows("optimality-gap")}
-label = lambda a, v: {"ssa": "SSA-", "shield": "Sh-", "drl": ""}.get(v, "") + (a.upper() if v != "none" else a)
-for section, algo, variant, e_mean, t_mean in duckdb.sql(f"""
-    with s as (select section, algo, variant, seed, avg(energy_net_kwh) e, avg(running_time_s) t
-               from {ep} where experiment = 'basic' and phase = 'execution' and algo != 'optimal'
-               group by all)
-    select section, algo, variant, avg(e), avg(t) from s group by all
-""").fetchall():
-    direction, number = section.split("-")
-    r = gap[(number, direction.capitalize(), label(algo, variant))]
-    close(num(r["Net energy (kWh)"]), e_mean, (section, algo, variant, "energy"))
-    close(float(r["DP limit (s)"]), round(t_mean * 10) / 10, (section, algo, variant, "limit"))
-    if r["DP optimum (kWh)"][0].isdigit():
-        optimum = float(r["DP optimum (kWh)"])
-        close(float(r["Above the optimum (kWh)"]), e_mean - optimum, (section, algo, variant, "gap"))
-        # The DP's own time never exceeds its limit (which is our mean time, to 0.1 s).
-        assert float(r["DP running time (s)"]) <= float(r["DP limit (s)"]) + 0.011, r
-        checked += 1
-print("paper-vs-ours ok", checked)
-"#;
+const CHECK: &str = include_str!("pipeline_support/paper_vs_ours_check.py");
 
 fn python_has_duckdb() -> bool {
     Command::new("python3")
@@ -166,6 +86,15 @@ fn paper_vs_ours_from_a_reduced_pipeline_agrees_with_duckdb() {
     // Coasting from 800 m is slower than the fastest run: the DP at its time saves energy.
     assert!(optimum <= ours + 0.05, "{row:?}");
 
+    // 4 tablecompare rows (2 algos x 2 phases), 2 table4 rows, and at least the fixed policy's gap.
+    if let Some(checked) = recompute_with_duckdb(&results, &tables) {
+        assert!(checked >= 7, "{checked}");
+    }
+}
+
+/// Runs [`CHECK`] on a results tree and its tables; the number of cells it checked, or `None`
+/// (with a note) where python3 lacks duckdb outside CI.
+fn recompute_with_duckdb(results: &Path, tables: &Path) -> Option<usize> {
     if !python_has_duckdb() {
         if std::env::var("CI").as_deref() == Ok("true") {
             panic!("CI=true but python3 cannot import duckdb: run `pip install duckdb`");
@@ -173,7 +102,7 @@ fn paper_vs_ours_from_a_reduced_pipeline_agrees_with_duckdb() {
         eprintln!(
             "note: skipping the DuckDB recomputation (python3 lacks duckdb; `pip install duckdb`)"
         );
-        return;
+        return None;
     }
     let out = Command::new("python3")
         .args([
@@ -190,12 +119,143 @@ fn paper_vs_ours_from_a_reduced_pipeline_agrees_with_duckdb() {
         "{text}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // 4 tablecompare rows (2 algos x 2 phases), 2 table4 rows, and at least the fixed policy's gap.
-    let checked: usize = text
-        .trim()
-        .rsplit(' ')
-        .next()
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0);
-    assert!(checked >= 7, "{text}");
+    text.trim().rsplit(' ').next().and_then(|n| n.parse().ok())
+}
+
+/// A seconds-scale profile: the four experiments of `reproduce-all --profile quick` with tiny
+/// budgets on a coarse distance step, written where `--pipelines` finds them.
+fn tiny_profile(pipelines: &Path, dir: &str) {
+    let budget = "[budget]\nepisodes = 2\nexecution_episodes = 2\n[env]\ndx_m = 100.0\n";
+    let files = [
+        (
+            "basic",
+            "experiment = \"basic\"\n[grid]\nsections = [\"up-1\", \"up-8\"]\n\
+             algos = [\"sac\", \"ddpg\"]\nvariants = [\"shield\", \"ssa\"]\nseeds = [1, 2]\n",
+        ),
+        (
+            "transfer",
+            "experiment = \"transfer\"\n[transfer]\nsources = [\"up-8\"]\n[grid]\n\
+             sections = [\"up-1\"]\nalgos = [\"ddpg\"]\nvariants = [\"ssa\"]\nseeds = [1]\n",
+        ),
+        (
+            "robustness",
+            "experiment = \"robustness\"\n[robustness]\nepsilon_r = [0.1, 0.5]\n\
+             delta_r = [0.1, 0.5]\n[grid]\nsections = [\"up-1\"]\nalgos = [\"ddpg\"]\n\
+             variants = [\"ssa\"]\nseeds = [1]\n",
+        ),
+        (
+            "ablation",
+            "experiment = \"ablation\"\n[grid]\nsections = [\"up-1\"]\nalgos = [\"ddpg\"]\n\
+             variants = [\"ssa\"]\nseeds = [1]\nlearners = [\"same\", \"half\"]\n",
+        ),
+    ];
+    fs::create_dir_all(pipelines.join(dir)).unwrap();
+    for (name, body) in files {
+        fs::write(
+            pipelines.join(dir).join(format!("{name}.toml")),
+            format!("name = \"tiny-{name}\"\nline = \"{LINE}\"\n{body}{budget}"),
+        )
+        .unwrap();
+    }
+}
+
+#[test]
+fn reproduce_all_runs_every_experiment_resumes_and_its_tables_agree_with_duckdb() {
+    let dir = temp_dir("reproduce-all");
+    let pipelines = dir.join("pipelines");
+    tiny_profile(&pipelines, "reproduce-quick");
+    let results = dir.join("r");
+    let reproduce = |extra: &[&str]| {
+        let mut a = vec![
+            "reproduce-all",
+            "--pipelines",
+            pipelines.to_str().unwrap(),
+            "--results",
+            results.to_str().unwrap(),
+            "--jobs",
+            "2",
+            "--quiet",
+        ];
+        a.extend_from_slice(extra);
+        ssa_drl().args(&a).output().unwrap()
+    };
+
+    // The dry run prints the plan and its projection and writes nothing.
+    let out = reproduce(&["--profile", "quick", "--dry-run"]);
+    let text = stdout(&out);
+    assert!(out.status.success(), "{text}");
+    for name in [
+        "tiny-basic",
+        "tiny-transfer",
+        "tiny-robustness",
+        "tiny-ablation",
+        "total",
+    ] {
+        assert!(text.lines().any(|l| l.starts_with(name)), "{name}: {text}");
+    }
+    assert!(!results.exists());
+
+    let out = reproduce(&["--profile", "quick"]);
+    let text = stdout(&out);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("tiny-basic: 16 cells (shard 0/1): 16 ran"),
+        "{text}"
+    );
+    assert!(text.contains("every experiment complete"), "{text}");
+    for kind in ["basic", "transfer", "robustness", "ablation"] {
+        assert!(
+            results.join(format!("experiment={kind}")).is_dir(),
+            "{kind}"
+        );
+    }
+    let tables = results.join("tables");
+    for name in [
+        "paper-vs-ours",
+        "paper-vs-ours-table5",
+        "optimality-gap",
+        "table5",
+    ] {
+        assert!(tables.join(format!("{name}.csv")).is_file(), "{name}");
+    }
+    let figures = results.join("figures");
+    for stem in ["robustness", "adexp", "speedprofile"] {
+        assert!(figures.join(format!("{stem}.png")).is_file(), "{stem}");
+    }
+    if let Some(checked) = recompute_with_duckdb(&results, &tables) {
+        // 2 sections x 2 algos x 2 phases in tablecompare, 4 table4 rows.
+        assert!(checked >= 12, "{checked}");
+    }
+
+    // A second run finds every cell done.
+    let out = reproduce(&["--profile", "quick"]);
+    let text = stdout(&out);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("tiny-basic: 16 cells (shard 0/1): 0 ran, 16 already done"),
+        "{text}"
+    );
+
+    // The tree belongs to the quick profile: another profile is refused by name.
+    for file in ["paper", "transfer", "robustness", "ablation"] {
+        let src = if file == "paper" { "basic" } else { file };
+        fs::copy(
+            pipelines
+                .join("reproduce-quick")
+                .join(format!("{src}.toml")),
+            pipelines.join(format!("{file}.toml")),
+        )
+        .unwrap();
+    }
+    let out = reproduce(&["--profile", "paper"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("_reproduce.toml") && err.contains("profile `quick`"),
+        "{err}"
+    );
 }

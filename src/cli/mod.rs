@@ -5,6 +5,7 @@ mod line;
 mod optimal;
 mod plan;
 mod report;
+mod reproduce;
 mod run;
 mod shield;
 mod simulate;
@@ -38,8 +39,11 @@ enum Command {
     Optimal(optimal::OptimalArgs),
     /// Run a pipeline's cells (resuming an earlier run) and write their Parquet tables.
     Run(run::RunArgs),
-    /// Dry run: each cell of a pipeline with whether and why it would run.
+    /// Dry run: each cell of a pipeline with whether and why it would run, and the projected cost.
     Plan(plan::PlanArgs),
+    /// The paper's whole evaluation (section IV): basic, transfer, robustness and
+    /// additional-learner experiments into one results tree, then the report with paper-vs-ours.
+    ReproduceAll(reproduce::ReproduceArgs),
     /// The post-posed shield: adversarial audit of its guarantee.
     Shield {
         #[command(subcommand)]
@@ -90,6 +94,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Optimal(args) => optimal::run(args),
         Command::Run(args) => run::run(args),
         Command::Plan(args) => plan::run(args),
+        Command::ReproduceAll(args) => reproduce::run(args),
         Command::Shield { command } => shield::run(command),
         Command::Report(args) => report::run(args),
         Command::Bench { topic } => bench(topic),

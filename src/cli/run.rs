@@ -52,13 +52,7 @@ impl SelectArgs {
             .results
             .clone()
             .unwrap_or_else(|| PathBuf::from("results").join(&plan.name));
-        let shard = match self.shard {
-            Some(s) => s,
-            None => Shard::from_env(|k| std::env::var(k).ok())
-                .map_err(anyhow::Error::msg)
-                .context("reading the shard from the environment")?
-                .unwrap_or(Shard::ALL),
-        };
+        let shard = shard_or_env(self.shard)?;
         let rerun = Rerun {
             force: self.force,
             failed: self.rerun_failed,
@@ -69,68 +63,126 @@ impl SelectArgs {
 
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let (plan, results, rerun, shard) = args.select.load(&args.pipeline)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let presses = Arc::new(AtomicUsize::new(0));
-    {
-        let (stop, presses) = (stop.clone(), presses.clone());
-        ctrlc::set_handler(move || {
-            if presses.fetch_add(1, Ordering::SeqCst) > 0 {
-                std::process::exit(130);
-            }
-            eprintln!(
-                "stopping: running cells end at their next episode (Ctrl-C again to quit now)"
-            );
-            stop.store(true, Ordering::SeqCst);
-        })
-        .context("installing the Ctrl-C handler")?;
-    }
-    let jobs = args
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let stop = stop_on_ctrl_c()?;
     let opts = RunOptions {
         results: results.clone(),
-        jobs,
+        jobs: jobs_or_cores(args.jobs),
         quiet: args.quiet,
         rerun,
         shard,
         stop: &stop,
     };
     let outcomes = run_plan(&plan, &opts)?;
-    let count = |f: &dyn Fn(&Outcome) -> bool| outcomes.iter().filter(|o| f(o)).count();
-    let done = count(&|o| *o == Outcome::Done);
-    let skipped = count(&|o| *o == Outcome::Skipped(Decision::SkipDone));
-    let failed_before = count(&|o| *o == Outcome::Skipped(Decision::SkipFailed));
-    let failed = count(&|o| matches!(o, Outcome::Failed(_)));
-    let interrupted = count(&|o| *o == Outcome::Interrupted);
-    let mine = count(&|o| *o != Outcome::OtherShard);
+    let tally = Tally::of(&outcomes);
     println!(
-        "{}: {mine} cells (shard {}/{}): {done} ran, {skipped} already done, {failed} failed, \
-         {failed_before} failed before (skipped), {interrupted} interrupted -> {}",
+        "{}: {} -> {}",
         plan.name,
-        shard.index,
-        shard.count,
+        tally.line(shard),
         results.display()
     );
-    for (cell, outcome) in plan.cells.iter().zip(&outcomes) {
-        if let Outcome::Failed(e) = outcome {
-            eprintln!("failed: {}: {e}", cell.config.partition_dir().display());
-        }
-    }
+    print_failures(&plan, &outcomes);
     if shard.count > 1 {
         println!(
             "note: report skipped for a shard: run `ssa-drl report {}` once every shard is done",
             results.display()
         );
-    } else if interrupted == 0 && done + skipped > 0 {
+    } else if tally.interrupted == 0 && tally.done + tally.skipped > 0 {
         super::report::report(
             &results,
             &plan.line,
             ssa_drl_report::Options::for_results(&results),
         )?;
     }
-    Ok(if failed + failed_before + interrupted == 0 {
+    Ok(if tally.complete() {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
     })
+}
+
+/// `--shard`, else the array task of a Slurm or Kubernetes job, else every cell.
+pub fn shard_or_env(shard: Option<Shard>) -> anyhow::Result<Shard> {
+    Ok(match shard {
+        Some(s) => s,
+        None => Shard::from_env(|k| std::env::var(k).ok())
+            .map_err(anyhow::Error::msg)
+            .context("reading the shard from the environment")?
+            .unwrap_or(Shard::ALL),
+    })
+}
+
+/// `--jobs`, else the number of cores.
+pub fn jobs_or_cores(jobs: Option<usize>) -> usize {
+    jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+/// Ctrl-C once: the returned flag is set and running cells stop at their next episode; twice:
+/// exit at once (every file is written atomically anyway).
+pub fn stop_on_ctrl_c() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let presses = Arc::new(AtomicUsize::new(0));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if presses.fetch_add(1, Ordering::SeqCst) > 0 {
+            std::process::exit(130);
+        }
+        eprintln!("stopping: running cells end at their next episode (Ctrl-C again to quit now)");
+        flag.store(true, Ordering::SeqCst);
+    })
+    .context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+/// Cells of one run by outcome.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Tally {
+    pub mine: usize,
+    pub done: usize,
+    pub skipped: usize,
+    pub failed: usize,
+    pub failed_before: usize,
+    pub interrupted: usize,
+}
+
+impl Tally {
+    pub fn of(outcomes: &[Outcome]) -> Tally {
+        let count = |f: &dyn Fn(&Outcome) -> bool| outcomes.iter().filter(|o| f(o)).count();
+        Tally {
+            mine: count(&|o| *o != Outcome::OtherShard),
+            done: count(&|o| *o == Outcome::Done),
+            skipped: count(&|o| *o == Outcome::Skipped(Decision::SkipDone)),
+            failed: count(&|o| matches!(o, Outcome::Failed(_))),
+            failed_before: count(&|o| *o == Outcome::Skipped(Decision::SkipFailed)),
+            interrupted: count(&|o| *o == Outcome::Interrupted),
+        }
+    }
+
+    /// Every selected cell is done.
+    pub fn complete(&self) -> bool {
+        self.failed + self.failed_before + self.interrupted == 0
+    }
+
+    pub fn line(&self, shard: Shard) -> String {
+        format!(
+            "{} cells (shard {}/{}): {} ran, {} already done, {} failed, {} failed before \
+             (skipped), {} interrupted",
+            self.mine,
+            shard.index,
+            shard.count,
+            self.done,
+            self.skipped,
+            self.failed,
+            self.failed_before,
+            self.interrupted
+        )
+    }
+}
+
+/// One line per failed cell: its folder and the error.
+pub fn print_failures(plan: &Plan, outcomes: &[Outcome]) {
+    for (cell, outcome) in plan.cells.iter().zip(outcomes) {
+        if let Outcome::Failed(e) = outcome {
+            eprintln!("failed: {}: {e}", cell.config.partition_dir().display());
+        }
+    }
 }

@@ -5,8 +5,10 @@
 //! (`results/<pipeline>/experiment=.../algo=.../variant=.../section=.../seed=.../`).
 
 pub mod cell;
+pub mod cost;
 pub mod experiments;
 pub mod hyper;
+pub mod reproduce;
 pub mod run;
 pub mod runner;
 pub mod spec;
