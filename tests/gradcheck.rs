@@ -1,5 +1,5 @@
 //! Finite-difference gradient checks on the paper's network sizes (four hidden layers of 256,
-//! `agents::PAPER_HIDDEN`), for every loss the agents train with: DDPG's critic (eq. 9-10) and
+//! `agents::PAPER_HIDDEN`), for every loss the agents train with: DDPG's critic (`eq:qtarget`, `eq:ytarget`) and
 //! actor (the deterministic policy gradient), SAC's V, both Q, the policy, and the learned
 //! temperature's `log alpha`.
 //!
