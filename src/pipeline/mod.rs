@@ -11,6 +11,7 @@ pub mod hyper;
 pub mod reproduce;
 pub mod run;
 pub mod runner;
+pub mod saved_model;
 pub mod spec;
 pub mod tables;
 
