@@ -8,7 +8,6 @@ mod pipeline_support;
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::time::Duration;
 
 use pipeline_support::*;
@@ -102,17 +101,9 @@ fn sigkill_inside_learned_cells_then_resume_equals_an_uninterrupted_run() {
     let killed = dir.join("killed");
     let mut landed_in_a_cell = 0;
     for attempt in 0..12u64 {
-        let mut child = ssa_drl()
-            .args(args("run", &pipeline, &killed, &["--jobs", "2", "--quiet"]))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
         // Spread over the run: cells start every few hundred milliseconds.
-        std::thread::sleep(Duration::from_millis(300 + (attempt * 733) % 2500));
-        let finished = child.try_wait().unwrap().is_some();
-        child.kill().ok(); // SIGKILL on Unix
-        child.wait().unwrap();
+        let delay = Duration::from_millis(300 + (attempt * 733) % 2500);
+        let finished = run_then_sigkill(&pipeline, &killed, delay);
         if !finished && !running_cells(&killed).is_empty() {
             landed_in_a_cell += 1;
         }

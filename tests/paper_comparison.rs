@@ -9,7 +9,6 @@ mod pipeline_support;
 
 use std::fs;
 use std::path::Path;
-use std::process::Command;
 
 use pipeline_support::*;
 use ssa_drl_report::inspect;
@@ -19,14 +18,6 @@ use ssa_drl_report::inspect;
 /// table4's SSA running time and summed overspeed; the optimality gap's net energy and its
 /// difference to the optimum the table states. Prints "paper-vs-ours ok N" with the cells checked.
 const CHECK: &str = include_str!("pipeline_support/paper_vs_ours_check.py");
-
-fn python_has_duckdb() -> bool {
-    Command::new("python3")
-        .args(["-c", "import duckdb"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false)
-}
 
 #[test]
 fn paper_vs_ours_from_a_reduced_pipeline_agrees_with_duckdb() {
@@ -95,30 +86,15 @@ fn paper_vs_ours_from_a_reduced_pipeline_agrees_with_duckdb() {
 /// Runs [`CHECK`] on a results tree and its tables; the number of cells it checked, or `None`
 /// (with a note) where python3 lacks duckdb outside CI.
 fn recompute_with_duckdb(results: &Path, tables: &Path) -> Option<usize> {
-    if !python_has_duckdb() {
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("CI=true but python3 cannot import duckdb: run `pip install duckdb`");
-        }
-        eprintln!(
-            "note: skipping the DuckDB recomputation (python3 lacks duckdb; `pip install duckdb`)"
-        );
+    if !python_can_check("duckdb", "the DuckDB recomputation") {
         return None;
     }
-    let out = Command::new("python3")
-        .args([
-            "-c",
-            CHECK,
-            results.to_str().unwrap(),
-            tables.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = python_ok(&[
+        "-c",
+        CHECK,
+        results.to_str().unwrap(),
+        tables.to_str().unwrap(),
+    ]);
     text.trim().rsplit(' ').next().and_then(|n| n.parse().ok())
 }
 

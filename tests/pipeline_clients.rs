@@ -42,21 +42,9 @@ for f in files:
 print("clients ok", len(files), "cells")
 "#;
 
-fn python_has_clients() -> bool {
-    Command::new("python3")
-        .args(["-c", "import pyarrow, duckdb"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false)
-}
-
 #[test]
 fn pyarrow_and_duckdb_read_the_results_tree() {
-    if !python_has_clients() {
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("CI=true but python3 cannot import pyarrow and duckdb: run `pip install pyarrow duckdb`");
-        }
-        eprintln!("note: skipping the pyarrow/DuckDB check (python3 lacks pyarrow or duckdb; `pip install pyarrow duckdb`)");
+    if !python_can_check("pyarrow, duckdb", "the pyarrow/DuckDB check") {
         return;
     }
     let dir = temp_dir("clients");
@@ -122,13 +110,7 @@ print("sweep partitions ok")
 
 #[test]
 fn pyarrow_and_duckdb_read_swept_keys_as_hive_partitions() {
-    if !python_has_clients() {
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("CI=true but python3 cannot import pyarrow and duckdb: run `pip install pyarrow duckdb`");
-        }
-        eprintln!(
-            "note: skipping the pyarrow/DuckDB sweep check (python3 lacks pyarrow or duckdb)"
-        );
+    if !python_can_check("pyarrow, duckdb", "the pyarrow/DuckDB sweep check") {
         return;
     }
     let dir = temp_dir("clients-sweep");

@@ -229,18 +229,9 @@ fn sigkill_at_random_points_then_resume_equals_an_uninterrupted_run() {
     let killed = dir.join("killed");
     let mut completed_early = 0;
     for delay in delays_ms(0x5eed_cafe, 6, 400) {
-        let mut child = ssa_drl()
-            .args(args("run", &pipeline, &killed, &["--jobs", "2", "--quiet"]))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(Duration::from_millis(delay));
-        if child.try_wait().unwrap().is_some() {
+        if run_then_sigkill(&pipeline, &killed, Duration::from_millis(delay)) {
             completed_early += 1;
         }
-        child.kill().ok(); // SIGKILL on Unix
-        child.wait().unwrap();
         assert_all_readable(&killed);
     }
     assert!(

@@ -10,7 +10,6 @@ mod pipeline_support;
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float64Type, Int32Type};
@@ -43,14 +42,6 @@ fn assert_figure(dir: &Path, stem: &str) {
 
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
-}
-
-fn python_has(modules: &str) -> bool {
-    Command::new("python3")
-        .args(["-c", &format!("import {modules}")])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false)
 }
 
 #[test]
@@ -140,28 +131,15 @@ fn quick_pipeline_run_ends_with_its_report() {
     }
 
     // The notebook users' script rebuilds table4's time columns with polars and DuckDB.
-    if !python_has("polars, duckdb") {
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("CI=true but python3 cannot import polars and duckdb: run `pip install polars duckdb`");
-        }
-        eprintln!("note: skipping notebooks/analysis.py (python3 lacks polars or duckdb; `pip install polars duckdb`)");
+    if !python_can_check("polars, duckdb", "notebooks/analysis.py") {
         return;
     }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/notebooks/analysis.py");
-    let out = Command::new("python3")
-        .args([
-            script,
-            results.to_str().unwrap(),
-            tables.join("table4.csv").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = python_ok(&[
+        script,
+        results.to_str().unwrap(),
+        tables.join("table4.csv").to_str().unwrap(),
+    ]);
     assert!(text.contains("analysis ok: 16 rows"), "{text}");
 }
 

@@ -18,8 +18,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 
 use super::{
-    execute, execution_search, DeployedPolicy, DeployedProposer, EpisodeResult, Loop, PhaseTimes,
-    SsaConfig, SsaError, Variant,
+    execute_episodes, execution_search, DeployedPolicy, DeployedProposer, EpisodeResult, Loop,
+    PhaseTimes, SsaConfig, SsaError, Variant,
 };
 use crate::agents::Agent;
 use crate::nn::{Mlp, MlpCache};
@@ -103,23 +103,15 @@ pub fn execute_policy(
         };
         disturbance.apply(a.clamp(-1.0, 1.0), &mut noise.borrow_mut()) as f32
     };
-    let mut out = Vec::with_capacity(episodes as usize);
-    let mut phases = PhaseTimes::default();
-    for episode in 0..episodes {
-        if stop() {
-            return Err(SsaError::Interrupted);
-        }
-        let result = execute(
-            &mut lp,
-            &mut deployed,
-            &tree,
-            episode,
-            &proposal,
-            &mut phases,
-        )?;
-        out.push(result);
-    }
-    Ok((out, phases))
+    execute_episodes(
+        &mut lp,
+        &mut deployed,
+        &tree,
+        episodes,
+        &proposal,
+        stop,
+        &mut |_| {},
+    )
 }
 
 #[cfg(test)]

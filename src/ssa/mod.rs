@@ -780,7 +780,6 @@ pub fn run(
     });
     let imitation_deployed = imitation.as_ref().is_some_and(|c| c.deploy);
     let start = Instant::now();
-    let mut execution = Vec::with_capacity(config.execution_episodes as usize);
     let mut deployed = DeployedProposer {
         policy: if imitation_deployed {
             DeployedPolicy::MuHat(&mu_hat.net)
@@ -791,23 +790,16 @@ pub fn run(
         cache: MlpCache::new(),
     };
     let tree = execution_search(&config.search);
-    let mut execution_phases = PhaseTimes::default();
-    for episode in 0..config.execution_episodes {
-        if stop() {
-            return Err(SsaError::Interrupted);
-        }
-        let proposal = |d: &DeployedProposer, obs: &[f32]| d.act(obs);
-        let result = execute(
-            &mut lp,
-            &mut deployed,
-            &tree,
-            episode,
-            &proposal,
-            &mut execution_phases,
-        )?;
-        execution.push(result);
-        progress(u64::from(config.training.episodes + episode) + 1);
-    }
+    let proposal = |d: &DeployedProposer, obs: &[f32]| d.act(obs);
+    let (execution, execution_phases) = execute_episodes(
+        &mut lp,
+        &mut deployed,
+        &tree,
+        config.execution_episodes,
+        &proposal,
+        stop,
+        &mut |episode| progress(u64::from(config.training.episodes + episode) + 1),
+    )?;
     Ok(SsaRun {
         training,
         execution,
@@ -868,6 +860,29 @@ fn check_deployment(
 
 /// One execution episode: the deployed policy's deterministic action behind the protection,
 /// the same policy looking ahead in the tree.
+/// Execution episodes `0..episodes` of the deployed policy, `stop` polled between episodes and
+/// `after(episode)` called after each.
+fn execute_episodes(
+    lp: &mut Loop,
+    deployed: &mut DeployedProposer,
+    tree: &SearchConfig,
+    episodes: u32,
+    proposal: &dyn Fn(&DeployedProposer, &[f32]) -> f32,
+    stop: &dyn Fn() -> bool,
+    after: &mut dyn FnMut(u32),
+) -> Result<(Vec<EpisodeResult>, PhaseTimes), SsaError> {
+    let mut out = Vec::with_capacity(episodes as usize);
+    let mut phases = PhaseTimes::default();
+    for episode in 0..episodes {
+        if stop() {
+            return Err(SsaError::Interrupted);
+        }
+        out.push(execute(lp, deployed, tree, episode, proposal, &mut phases)?);
+        after(episode);
+    }
+    Ok((out, phases))
+}
+
 fn execute(
     lp: &mut Loop,
     deployed: &mut DeployedProposer,

@@ -215,3 +215,50 @@ pub fn assert_all_start_with(lines: &[String], prefix: &str) {
 pub fn stdout(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
+
+/// Whether python3 can import `modules` (e.g. `"polars, duckdb"`) for a check of `what`. Under
+/// `CI=true` a missing module fails the test (`.ci/run` installs them); elsewhere a note says
+/// what is skipped.
+pub fn python_can_check(modules: &str, what: &str) -> bool {
+    let found = Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    let install = modules.replace(',', "");
+    if !found {
+        if std::env::var("CI").as_deref() == Ok("true") {
+            panic!("CI=true but python3 cannot import {modules}: run `pip install {install}`");
+        }
+        eprintln!("note: skipping {what} (python3 lacks {modules}; `pip install {install}`)");
+    }
+    found
+}
+
+/// Starts `ssa-drl run PIPELINE --results RESULTS --jobs 2 --quiet`, SIGKILLs it after `delay`
+/// and returns whether it had already finished by then.
+pub fn run_then_sigkill(pipeline: &Path, results: &Path, delay: std::time::Duration) -> bool {
+    let mut child = ssa_drl()
+        .args(args("run", pipeline, results, &["--jobs", "2", "--quiet"]))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(delay);
+    let finished = child.try_wait().unwrap().is_some();
+    child.kill().ok(); // SIGKILL on Unix
+    child.wait().unwrap();
+    finished
+}
+
+/// `python3 ARGS`, asserting success (the failure shows stdout and stderr); its stdout.
+pub fn python_ok(args: &[&str]) -> String {
+    let out = Command::new("python3").args(args).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}

@@ -345,18 +345,7 @@ pub fn write_all(
         ("paper-vs-ours-adexp", adexp(&ctx)?.map(|r| r.0)),
         ("optimality-gap", optimality_gap(&ctx)?),
     ];
-    built
-        .into_iter()
-        .map(|(name, table)| {
-            Ok((
-                name,
-                match table {
-                    Ok(t) => Outcome::Written(t.write(&options.tables_dir)?),
-                    Err(why) => Outcome::Skipped(why),
-                },
-            ))
-        })
-        .collect()
+    crate::tables::write_built(built, options)
 }
 
 /// The optima the report needs: for every controller of the basic experiment's execution

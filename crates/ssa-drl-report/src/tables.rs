@@ -26,6 +26,14 @@ pub fn write_all(
         ("table5", table5(data)?),
         ("cells", cells(data)?),
     ];
+    write_built(built, options)
+}
+
+/// Writes each built table, or records why it was skipped.
+pub(crate) fn write_built(
+    built: impl IntoIterator<Item = (&'static str, Result<Table, String>)>,
+    options: &Options,
+) -> Result<Vec<(&'static str, Outcome)>, ReportError> {
     built
         .into_iter()
         .map(|(name, table)| {
