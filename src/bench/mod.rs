@@ -452,20 +452,20 @@ fn tch_nn_measurements(device: tch::Device, label: &str) -> Vec<Measurement> {
 }
 
 /// Topic `optimal`: one DP solve (transition table + bisection) of a section at its scheduled
-/// time, per variant, in milliseconds.
+/// time, per rules, in milliseconds.
 fn optimal_topic() -> Vec<Measurement> {
-    use crate::baselines::optimal::{solve, OptimalConfig, Variant};
+    use crate::baselines::optimal::{solve, OptimalConfig, Rules};
     let line = Line::shipped();
     let mut out = Vec::new();
     for id in ["down-4", "up-3"] {
         let section = line.section(id).expect("shipped section");
-        for variant in Variant::ALL {
+        for rules in Rules::ALL {
             let config = OptimalConfig {
-                variant,
+                rules,
                 ..OptimalConfig::default()
             };
             let mut m = measure_ns(
-                &format!("optimal solve ({id}, {}, scheduled time)", variant.as_str()),
+                &format!("optimal solve ({id}, {}, scheduled time)", rules.as_str()),
                 5,
                 1,
                 || {

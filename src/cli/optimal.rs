@@ -9,7 +9,7 @@ use anyhow::Context;
 use rayon::prelude::*;
 use ssa_drl::baselines::optimal::{
     distance_model_shift, refinement_study, OptimalConfig, OptimalSolution, Refinement,
-    RefinementRow, Solver, TimeLimit, Variant,
+    RefinementRow, Rules, Solver, TimeLimit,
 };
 use ssa_drl::results::trajectory::trajectory_batch;
 use ssa_drl::results::write_parquet_atomic;
@@ -34,9 +34,9 @@ pub struct OptimalArgs {
         conflicts_with = "time"
     )]
     extra_time: f64,
-    /// Variant whose trajectory `--out` writes: free | switching.
-    #[arg(long, default_value = "switching")]
-    variant: Variant,
+    /// The switching rules whose trajectory `--out` writes: free | switching.
+    #[arg(long = "variant", default_value = "switching")]
+    rules: Rules,
     /// Output Parquet file (one row per step); needs --section.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
@@ -69,7 +69,7 @@ pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let config = OptimalConfig {
-        variant: args.variant,
+        rules: args.rules,
         time: TimeLimit::Scheduled { extra_s: 0.0 },
         env: EnvConfig {
             dx_m: args.dx,
@@ -97,9 +97,9 @@ pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
         .map(|section| -> anyhow::Result<Vec<OptimalSolution>> {
             let solver = Solver::new(section, line.vehicle(), &config)?;
             let mut out = Vec::new();
-            for variant in Variant::ALL {
+            for rules in Rules::ALL {
                 for &limit in &limits {
-                    out.push(solver.solve(variant, limit)?);
+                    out.push(solver.solve(rules, limit)?);
                 }
             }
             Ok(out)
@@ -118,8 +118,8 @@ pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
     if let Some(out) = &args.out {
         let solution = results[0]
             .iter()
-            .find(|s| s.variant == args.variant)
-            .expect("every variant was solved");
+            .find(|s| s.rules == args.rules)
+            .expect("both rule sets were solved");
         write_trajectory(out, solution, &line, &config)?;
         println!("wrote {}", out.display());
     }
@@ -131,7 +131,7 @@ fn print_line(s: &OptimalSolution) {
     println!(
         "{} {} T={:.3} s achieved={:.3} s net={:.4} kWh traction={:.4} kWh regen={:.4} kWh overspeed_steps={} stopped={} lambda={:.3e} kWh/s passes={}",
         s.section,
-        s.variant.as_str(),
+        s.rules.as_str(),
         s.time_limit_s.unwrap_or(f64::NAN),
         s.running_time_s(),
         s.energy_net_kwh(),
@@ -150,7 +150,7 @@ fn write_trajectory(
     line: &ssa_drl::sim::line::Line,
     config: &OptimalConfig,
 ) -> anyhow::Result<()> {
-    let policy = solution.variant.policy_name();
+    let policy = solution.rules.policy_name();
     let batch = trajectory_batch(&solution.section, policy, &solution.episode.transitions)?;
     let metadata = vec![
         (
@@ -205,7 +205,7 @@ fn refinement(
                 lines.push(format!(
                     "{} {} distance model shift: the base actions on dx/2, to the last step: {dt_s:+.3} s, net {dnet_kwh:+.4} kWh",
                     row.base.section,
-                    row.base.variant.as_str(),
+                    row.base.rules.as_str(),
                 ));
             }
             Ok(lines)

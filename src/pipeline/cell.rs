@@ -2,27 +2,39 @@
 //! environment settings, line file hash), its content-addressed key, its folder in the
 //! hive-partitioned results tree, and its state files next to its outputs:
 //!
-//! - `_cell.toml`: key, status (`running`, `done`, `failed`), crate version, times, the resolved
-//!   config (canonical TOML) and, for a failure, the error;
+//! - `_cell.toml`: key, status (`running`, `done`, `failed`), crate version, results model
+//!   version, times, the resolved config (canonical TOML) and, for a failure, the error;
 //! - `_SUCCESS`: the key, written last, after every table is in place.
 //!
-//! Key = SHA-256 of the canonical TOML of the resolved config and the crate version, so a changed
-//! setting or a new build reruns the cell and nothing else does.
+//! Key = SHA-256 of the canonical TOML of the resolved config, the crate version and
+//! [`RESULTS_MODEL_VERSION`]: a changed setting, a new crate version or a change to what the
+//! code computes (the results model) reruns the cell, and nothing else does. A rebuild of the
+//! same version does not: code that changes results must bump [`RESULTS_MODEL_VERSION`], which
+//! `tests/golden.rs` enforces.
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::experiments::ExperimentParams;
-use super::hyper::CellHyper;
-use super::spec::{hex, Algo, Experiment, Variant};
-use super::PipelineError;
+use super::error::PipelineError;
+use super::sections::CellHyper;
+use super::vocabulary::{hex, serialize_variant, variant_name, Algo, Experiment, ExperimentConfig, Variant};
 use crate::results::write_text_atomic;
 use crate::sim::env::EnvConfig;
 
 /// The crate version that goes into every key ("code changed" when it moves).
 pub const CODE_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// The version of the results model: what the simulator, the shield, the agents, the networks,
+/// the searching tree, the additional actor and the baselines compute from a cell's config and
+/// seed. Bump it with any change that alters a result column (a different number, row or
+/// column in any table, wall-clock columns aside), in the same commit, together with the golden
+/// hashes (`SSA_DRL_BLESS=1 cargo test --test golden`). It goes into every cell key, every
+/// Parquet file's metadata (`ssa_drl.results_model_version`) and `_cell.toml`, so results of an
+/// older model are never reused: `plan` shows them as "stale: results model changed" and `run`
+/// reruns them.
+pub const RESULTS_MODEL_VERSION: u32 = 1;
 pub const STATE_FILE: &str = "_cell.toml";
 pub const SUCCESS_FILE: &str = "_SUCCESS";
 
@@ -31,7 +43,9 @@ pub const SUCCESS_FILE: &str = "_SUCCESS";
 pub struct CellConfig {
     pub experiment: Experiment,
     pub algo: Algo,
-    pub variant: Variant,
+    /// `None` for the algorithms that do not learn (written `none`).
+    #[serde(serialize_with = "serialize_variant")]
+    pub variant: Option<Variant>,
     pub section: String,
     pub seed: u64,
     /// Training episodes (0 for algorithms that do not learn).
@@ -46,8 +60,8 @@ pub struct CellConfig {
     pub hyper: CellHyper,
     /// The transfer / robustness / ablation settings of the cell; empty (and absent from the
     /// canonical TOML, so basic keys do not move) for the basic experiment.
-    #[serde(skip_serializing_if = "ExperimentParams::is_empty")]
-    pub params: ExperimentParams,
+    #[serde(skip_serializing_if = "ExperimentConfig::is_empty")]
+    pub params: ExperimentConfig,
 }
 
 impl CellConfig {
@@ -56,14 +70,19 @@ impl CellConfig {
         toml::to_string(self).expect("a cell config is plain TOML data")
     }
 
+    /// The variant's name: `none` for algorithms that do not learn.
+    pub fn variant_name(&self) -> &'static str {
+        variant_name(self.variant)
+    }
+
     /// The cell's folder relative to the pipeline's results folder (hive partitions).
-    /// Experiment settings add partitions after `seed=` ([`ExperimentParams::partitions`]).
+    /// Experiment parameters add partitions after `seed=` ([`ExperimentConfig::partitions`]).
     pub fn partition_dir(&self) -> PathBuf {
         let mut dir = PathBuf::from(format!(
             "experiment={}/algo={}/variant={}/section={}/seed={}",
             self.experiment.as_str(),
             self.algo,
-            self.variant.as_str(),
+            self.variant_name(),
             self.section,
             self.seed
         ));
@@ -91,7 +110,7 @@ pub struct Cell {
 impl Cell {
     pub fn new(config: CellConfig) -> Cell {
         let config_toml = config.canonical_toml();
-        let key = cell_key(&config_toml, CODE_VERSION);
+        let key = cell_key(&config_toml, CODE_VERSION, RESULTS_MODEL_VERSION);
         Cell {
             config,
             config_toml,
@@ -100,12 +119,14 @@ impl Cell {
     }
 }
 
-/// SHA-256 over the canonical config and the code version.
-pub fn cell_key(config_toml: &str, version: &str) -> String {
+/// SHA-256 over the canonical config, the crate version and the results model version.
+pub fn cell_key(config_toml: &str, version: &str, results_model: u32) -> String {
     let mut h = Sha256::new();
     h.update(config_toml.as_bytes());
     h.update(b"\0ssa-drl ");
     h.update(version.as_bytes());
+    h.update(b"\0results model ");
+    h.update(results_model.to_string().as_bytes());
     hex(&h.finalize())
 }
 
@@ -124,6 +145,10 @@ pub struct CellState {
     pub key: String,
     pub status: Status,
     pub version: String,
+    /// [`RESULTS_MODEL_VERSION`] of the code that ran the cell; 0 for state files written before
+    /// the results model had a version.
+    #[serde(default)]
+    pub results_model: u32,
     pub started_at: String,
     pub finished_at: Option<String>,
     pub error: Option<String>,
@@ -152,6 +177,8 @@ impl CellState {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RunReason {
     New,
+    /// The state was written by an older (or newer) results model: its results are stale.
+    ResultsModelChanged,
     ConfigChanged,
     CodeChanged,
     /// A run started and never finished (killed, crashed, interrupted).
@@ -184,6 +211,7 @@ impl Decision {
                 "run",
                 match r {
                     RunReason::New => "new",
+                    RunReason::ResultsModelChanged => "stale: results model changed",
                     RunReason::ConfigChanged => "config changed",
                     RunReason::CodeChanged => "code changed",
                     RunReason::Interrupted => "interrupted before (resume)",
@@ -211,7 +239,9 @@ pub fn decide(cell: &Cell, dir: &Path, rerun: Rerun) -> Decision {
         None => Decision::Run(RunReason::New),
         Some(Err(_)) => Decision::Run(RunReason::BadState),
         Some(Ok(state)) if state.key != cell.key => {
-            if state.config != cell.config_toml {
+            if state.results_model != RESULTS_MODEL_VERSION {
+                Decision::Run(RunReason::ResultsModelChanged)
+            } else if state.config != cell.config_toml {
                 Decision::Run(RunReason::ConfigChanged)
             } else {
                 Decision::Run(RunReason::CodeChanged)
@@ -248,7 +278,7 @@ mod tests {
         CellConfig {
             experiment: Experiment::Basic,
             algo: Algo::Fixed(FixedPolicy::FlatOut),
-            variant: Variant::None,
+            variant: None,
             section: "up-3".into(),
             seed: 1,
             training_episodes: 0,
@@ -257,7 +287,7 @@ mod tests {
             line_sha256: "ab".into(),
             env: EnvConfig::default(),
             hyper: CellHyper::default(),
-            params: ExperimentParams::default(),
+            params: ExperimentConfig::default(),
         }
     }
 
@@ -265,6 +295,7 @@ mod tests {
     fn canonical_toml_writes_every_setting_and_round_trips_the_env() {
         let text = config().canonical_toml();
         assert!(text.contains("algo = \"flat-out\""), "{text}");
+        assert!(text.contains("variant = \"none\""), "{text}");
         assert!(text.contains("speed_floor_kmh = 1.0"), "{text}");
         assert!(text.contains("traction_energy = 3.0"), "{text}");
         #[derive(Deserialize)]
@@ -290,13 +321,17 @@ mod tests {
     }
 
     #[test]
-    fn the_key_moves_with_config_and_version_only() {
+    fn the_key_moves_with_config_version_and_results_model_only() {
         let a = Cell::new(config());
         assert_eq!(a.key, Cell::new(config()).key);
         let mut c = config();
         c.env.reward.comfort_penalty = 11.0;
         assert_ne!(a.key, Cell::new(c).key);
-        assert_ne!(a.key, cell_key(&a.config_toml, "9.9.9"));
+        assert_ne!(a.key, cell_key(&a.config_toml, "9.9.9", RESULTS_MODEL_VERSION));
+        assert_ne!(
+            a.key,
+            cell_key(&a.config_toml, CODE_VERSION, RESULTS_MODEL_VERSION + 1)
+        );
         assert_eq!(a.key.len(), 64);
     }
 

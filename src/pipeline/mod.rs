@@ -1,45 +1,36 @@
 //! Declarative pipelines: a pipeline file ([`spec`]) becomes a validated [`Plan`] of
 //! content-addressed cells ([`cell`]); [`run`] fans them across a rayon pool, resumes what a
-//! killed run left and skips what is done; each cell's [`runner`] produces rows that [`tables`]
-//! writes as hive-partitioned Parquet with provenance metadata
+//! killed run left and skips what is done; each cell's runner ([`runners`]) produces rows that
+//! [`tables`] writes as hive-partitioned Parquet with provenance metadata
 //! (`results/<pipeline>/experiment=.../algo=.../variant=.../section=.../seed=.../`).
+//!
+//! The sub-modules form layers, lowest first; each imports only the ones before it
+//! (`tests/layers.rs` checks it): [`error`], [`vocabulary`] (experiment kind, algorithm,
+//! variant, experiment parameters), [`sections`] (the hyperparameter sections), [`sweep`]
+//! (`[grid.sweep]`), [`experiments`] (the kinds' own keys), [`cell`], [`spec`] (the parser),
+//! [`runners`] (one per kind, one dispatch), [`tables`], [`run`].
+//!
+//! Naming: `*Settings` is what a user writes (serde, every key optional, the paper's defaults);
+//! `*Config` is the validated value a component is built from.
+
+pub mod error;
+pub mod vocabulary;
+
+pub mod sections;
+pub mod sweep;
+
+pub mod experiments;
 
 pub mod cell;
-pub mod experiments;
-pub mod hyper;
-pub mod run;
-pub mod runner;
 pub mod spec;
+
+pub mod runners;
+
 pub mod tables;
 
-use std::path::PathBuf;
+pub mod run;
 
 pub use cell::{Cell, CellConfig, Decision, Rerun};
+pub use error::PipelineError;
 pub use run::{run_plan, Outcome, RunOptions, Shard};
 pub use spec::Plan;
-
-#[derive(Debug, thiserror::Error)]
-pub enum PipelineError {
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        file: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{file}: {message}")]
-    Parse { file: PathBuf, message: String },
-    #[error("{file}: {key}: {problem}")]
-    Invalid {
-        file: PathBuf,
-        key: String,
-        problem: String,
-    },
-    #[error("{file}: line: {source}")]
-    Line {
-        file: PathBuf,
-        source: crate::sim::line::LineError,
-    },
-    #[error(transparent)]
-    Results(#[from] crate::results::ResultsError),
-    #[error("{0}")]
-    Run(String),
-}

@@ -15,11 +15,14 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 use rayon::prelude::*;
 
-use super::cell::{decide, Cell, CellState, Decision, Rerun, Status, CODE_VERSION, SUCCESS_FILE};
-use super::runner::{CellContext, RunnerError};
+use super::cell::{
+    decide, Cell, CellState, Decision, Rerun, Status, CODE_VERSION, RESULTS_MODEL_VERSION,
+    SUCCESS_FILE,
+};
+use super::error::PipelineError;
+use super::runners::{runner_for, CellContext, CellTables, RunnerError};
 use super::spec::Plan;
 use super::tables::{rfc3339_utc, write_tables, CellTimes, RunProvenance};
-use super::PipelineError;
 use crate::results::{remove_temporaries, write_text_atomic};
 use crate::sim::env::TrainEnv;
 
@@ -186,6 +189,7 @@ fn run_cell(
         key: cell.key.clone(),
         status: Status::Running,
         version: CODE_VERSION.to_string(),
+        results_model: RESULTS_MODEL_VERSION,
         started_at: rfc3339_utc(started),
         finished_at: None,
         error: None,
@@ -260,15 +264,14 @@ fn compute(
     cell: &Cell,
     stop: &AtomicBool,
     progress: &(dyn Fn(u64) + Sync),
-) -> Result<super::runner::CellTables, RunnerError> {
+) -> Result<CellTables, RunnerError> {
     let c = &cell.config;
     let section = plan
         .line
         .section(&c.section)
         .map_err(|e| RunnerError::Failed(e.to_string()))?;
     let env = TrainEnv::new(section, plan.line.vehicle(), &c.env)?;
-    let runner =
-        super::experiments::runner_for_cell(c).map_err(|e| RunnerError::Failed(e.to_string()))?;
+    let runner = runner_for(c);
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
     let ctx = CellContext {
         config: c,

@@ -17,7 +17,7 @@
 //! [budget.per_algo.ddpg]
 //! episodes = 400
 //! [env]                                  # any env::EnvConfig setting, e.g. dx_m, reward.*
-//! [shield]                               # hyperparameter overrides (all optional; super::hyper)
+//! [shield]                               # hyperparameter overrides (all optional; super::sections)
 //! spec = "G(above_floor | stopped) & G(within_limit)"   # LTL, safety fragment
 //! [sac]
 //! actor_lr = 3e-5                        # also [ddpg], [training], [ssa]
@@ -25,9 +25,9 @@
 //! "ssa.tree_width" = [2, 3]              # -> .../seed=1/ssa_tree_width=2/
 //! ```
 //!
-//! The hyperparameter sections and sweeps are validated by [`super::hyper`] (a bad LTL spec is an
-//! error at `shield.spec` with its column; an unknown swept key one at `grid.sweep."<key>"`), and
-//! each cell carries the sections its algorithm and variant read.
+//! The hyperparameter sections are validated by [`super::sections`] (a bad LTL spec is an error
+//! at `shield.spec` with its column), the sweeps by [`super::sweep`] (an unknown swept key is one
+//! at `grid.sweep."<key>"`), and each cell carries the sections its algorithm and variant read.
 //! The other experiment kinds ([`super::experiments`]) need learning algorithms and add:
 //!
 //! ```toml
@@ -42,27 +42,22 @@
 //!
 //! Their cells carry extra partitions after `seed=`: `source_section=`, `epsilon_r=` and
 //! `delta_r=` (the undisturbed original is `epsilon_r=0/delta_r=0`), `learner=`.
-//!
-//! Validation checks everything it can before it checks availability, so a pipeline whose only
-//! problem is an algorithm or experiment kind this build lacks says exactly that.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
 use super::cell::{Cell, CellConfig};
+use super::error::PipelineError;
 use super::experiments::{self, RawKinds, RawRobustness, RawTransfer};
-use super::hyper::{
-    DdpgSettings, HyperPlan, HyperSettings, SacSettings, ShieldSettings, SsaSettings,
-    TrainingSettings,
+use super::sections::{
+    DdpgSettings, HyperSettings, SacSettings, ShieldSettings, SsaSettings, TrainingSettings,
 };
-use super::runner::runner_for;
-use super::PipelineError;
-use crate::baselines::fixed::FixedPolicy;
+use super::sweep::HyperPlan;
+use super::vocabulary::{hex, protected, Algo, Experiment, Variant};
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Line;
 
@@ -101,7 +96,7 @@ struct RawGrid {
     algos: Vec<String>,
     variants: Option<Vec<String>>,
     seeds: Vec<i64>,
-    /// Dotted hyperparameter key -> the values to sweep ([`super::hyper`]).
+    /// Dotted hyperparameter key -> the values to sweep ([`super::sweep`]).
     #[serde(default)]
     sweep: toml::Table,
     /// `experiment = "ablation"`: the additional actor's structures.
@@ -122,129 +117,6 @@ struct RawBudget {
 struct RawAlgoBudget {
     episodes: Option<i64>,
     execution_episodes: Option<i64>,
-}
-
-/// The experiment kinds of the paper's section V.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Experiment {
-    /// Training then execution on each section (Tables III-IV).
-    Basic,
-    /// A network trained on one section executed on another (Table V).
-    Transfer,
-    /// Execution under disturbed actions (epsilon_r, delta_r).
-    Robustness,
-    /// The additional actor's design varied.
-    Ablation,
-}
-
-impl Experiment {
-    const ALL: [(&'static str, Experiment); 4] = [
-        ("basic", Experiment::Basic),
-        ("transfer", Experiment::Transfer),
-        ("robustness", Experiment::Robustness),
-        ("ablation", Experiment::Ablation),
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        Experiment::ALL
-            .iter()
-            .find(|(_, e)| *e == self)
-            .map(|(n, _)| *n)
-            .expect("every kind is listed")
-    }
-
-    fn parse(text: &str) -> Option<Experiment> {
-        Experiment::ALL
-            .iter()
-            .find(|(n, _)| *n == text)
-            .map(|(_, e)| *e)
-    }
-
-    /// Every kind has its runners now ([`super::experiments`]).
-    fn available(self) -> bool {
-        true
-    }
-}
-
-/// What chooses the actions in a cell.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Algo {
-    Sac,
-    Ddpg,
-    /// The dynamic-programming minimum-energy baseline.
-    Optimal,
-    Fixed(FixedPolicy),
-}
-
-impl Algo {
-    fn parse(text: &str) -> Result<Algo, String> {
-        match text {
-            "sac" => Ok(Algo::Sac),
-            "ddpg" => Ok(Algo::Ddpg),
-            "optimal" => Ok(Algo::Optimal),
-            _ if text == "flat-out" || text.contains(':') => {
-                text.parse::<FixedPolicy>().map(Algo::Fixed)
-            }
-            _ => Err(format!(
-                "unknown algorithm `{text}` (known: sac, ddpg, optimal, flat-out, \
-                 switching:<coast_from_m>, constant:<a>)"
-            )),
-        }
-    }
-
-    /// Learning algorithms train for `episodes` and come in variants.
-    pub fn learns(self) -> bool {
-        matches!(self, Algo::Sac | Algo::Ddpg)
-    }
-}
-
-impl fmt::Display for Algo {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Algo::Sac => write!(f, "sac"),
-            Algo::Ddpg => write!(f, "ddpg"),
-            Algo::Optimal => write!(f, "optimal"),
-            Algo::Fixed(p) => write!(f, "{p}"),
-        }
-    }
-}
-
-impl Serialize for Algo {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(&self.to_string())
-    }
-}
-
-/// How a learning agent is wrapped (the paper's three columns); `none` for the rest.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Variant {
-    /// The plain agent.
-    Drl,
-    /// The agent behind the post-posed shield.
-    Shield,
-    /// Shield, searching tree and additional actor.
-    Ssa,
-    /// Not a learning algorithm: nothing to wrap.
-    None,
-}
-
-impl Variant {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Variant::Drl => "drl",
-            Variant::Shield => "shield",
-            Variant::Ssa => "ssa",
-            Variant::None => "none",
-        }
-    }
-
-    fn parse(text: &str) -> Option<Variant> {
-        [Variant::Drl, Variant::Shield, Variant::Ssa]
-            .into_iter()
-            .find(|v| v.as_str() == text)
-    }
 }
 
 /// A validated pipeline: its name, the line and the cells in a fixed order.
@@ -327,22 +199,6 @@ impl Validator<'_> {
             })?;
         }
         let hyper = self.hyper(&raw, &line, &sections, &algos, &variants)?;
-        // Availability last: a pipeline written for agents that have not landed fails only here.
-        if !experiment.available() {
-            return Err(self.err(
-                "experiment",
-                format!(
-                    "`{}` experiments are not available in this build (they need the trained \
-                     agents); available: basic",
-                    experiment.as_str()
-                ),
-            ));
-        }
-        for (i, algo) in algos.iter().enumerate() {
-            if let Err(why) = runner_for(*algo) {
-                return Err(self.err(format!("grid.algos[{i}]"), why.to_string()));
-            }
-        }
         let kinds = RawKinds {
             experiment,
             transfer: raw.transfer.as_ref(),
@@ -359,12 +215,12 @@ impl Validator<'_> {
         )?;
         let mut cells = Vec::new();
         for (algo, budget) in algos.iter().zip(&budgets) {
-            let algo_variants: &[Variant] = if algo.learns() {
-                &variants
+            let algo_variants: Vec<Option<Variant>> = if algo.learns() {
+                variants.iter().copied().map(Some).collect()
             } else {
-                &[Variant::None]
+                vec![None]
             };
-            for &variant in algo_variants {
+            for &variant in &algo_variants {
                 for section in &sections {
                     for (&seed, params) in seeds.iter().flat_map(|s| {
                         expansion
@@ -417,10 +273,9 @@ impl Validator<'_> {
             training: raw.training.clone(),
             ssa: raw.ssa.clone(),
         };
-        let protects = algos.iter().any(|a| a.learns())
-            && variants
-                .iter()
-                .any(|v| matches!(v, Variant::Shield | Variant::Ssa));
+        let protects = algos
+            .iter()
+            .any(|&a| variants.iter().any(|&v| protected(a, Some(v))));
         HyperPlan::new(
             self.file,
             &raw.env,
@@ -545,7 +400,7 @@ impl Validator<'_> {
         let mut variants = Vec::new();
         for (i, name) in names.iter().enumerate() {
             let key = format!("grid.variants[{i}]");
-            let v = Variant::parse(name).ok_or_else(|| {
+            let v = Variant::ALL.into_iter().find(|v| v.as_str() == name).ok_or_else(|| {
                 self.err(
                     &key,
                     format!("unknown variant `{name}` (known: drl, shield, ssa)"),
@@ -640,7 +495,3 @@ impl Validator<'_> {
     }
 }
 
-/// Lower-case hex of a digest.
-pub(crate) fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}

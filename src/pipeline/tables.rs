@@ -7,8 +7,8 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use arrow_array::RecordBatch;
 
-use super::cell::{Cell, CODE_VERSION};
-use super::runner::{CellTables, EpisodeRow, StepExtra};
+use super::cell::{Cell, CODE_VERSION, RESULTS_MODEL_VERSION};
+use super::runners::{CellTables, EpisodeRow, StepExtra};
 use crate::results::trajectory::trajectory_batch;
 use crate::results::{write_parquet_atomic, Columns, ResultsError};
 use crate::ssa::ImitationStatus;
@@ -81,6 +81,7 @@ pub fn metadata(
         ("schema_version", SCHEMA_VERSION.to_string()),
         ("table", table.to_string()),
         ("version", CODE_VERSION.to_string()),
+        ("results_model_version", RESULTS_MODEL_VERSION.to_string()),
         ("git_commit", run.git_commit.clone()),
         ("git_dirty", run.git_dirty.clone()),
         ("pipeline", run.pipeline.clone()),

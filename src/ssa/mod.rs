@@ -224,12 +224,33 @@ impl ImitationActor for MlpActor {
     }
 }
 
-/// Which protection runs between the policy and the environment.
+/// Which protection runs between the policy and the environment (the paper's three columns).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
+    /// The plain agent.
     Drl,
+    /// The agent behind the post-posed shield.
     Shield,
+    /// Shield, searching tree and additional actor.
     Ssa,
+}
+
+impl Variant {
+    pub const ALL: [Variant; 3] = [Variant::Drl, Variant::Shield, Variant::Ssa];
+
+    /// The name in pipeline files and result partitions.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Variant::Drl => "drl",
+            Variant::Shield => "shield",
+            Variant::Ssa => "ssa",
+        }
+    }
+
+    /// Whether the shield (and for `ssa` the tree) protects the policy.
+    pub fn protects(self) -> bool {
+        self != Variant::Drl
+    }
 }
 
 /// Algorithm 2's settings.

@@ -9,7 +9,7 @@
 //!
 //! - State: step `k`, speed `v` on a uniform grid; with the shield's switching rule also the mode
 //!   of the previous step (no traction directly after braking or braking directly after traction,
-//!   a coasting step in between). Variant `free` has no such rule: the physics' limit.
+//!   a coasting step in between). The `free` rules have no such constraint: the physics' limit.
 //! - Control: actions on a uniform grid of [-1, 1] (0 included, the only coasting action). On the
 //!   last step the train must stop exactly at the stopping point: the action is solved for, not
 //!   taken from the grid.
@@ -32,14 +32,14 @@
 //!   under its limit), no price of time reaches the limit; [`Solver::close_gap`] interpolates the
 //!   tied step's action between the bracket's two profiles and bisects it on the replayed time,
 //!   so the profile ends at its limit as a time-constrained optimum does, with less energy than
-//!   the fast side of the tie (measured: every section and variant within 0.020 s of its
+//!   the fast side of the tie (measured: every section and both rule sets within 0.020 s of its
 //!   scheduled time, on the base and the refined grids).
 //! - Grid refinement ([`refinement_study`]): halving the solver's grids (speed and action step)
 //!   changes the optimum by less than 1 % of the traction energy on every section; halving the
 //!   distance step changes the environment itself as well ([`Refinement::Distance`]).
 //!
 //! The transition table (cost, dt and successor of every grid speed and action) does not depend
-//! on `lambda`, the variant or the time, so one [`Solver`] per section serves every solve.
+//! on `lambda`, the rules or the time, so one [`Solver`] per section serves every solve.
 
 use std::rc::Rc;
 
@@ -79,30 +79,30 @@ const GAP_BISECTIONS: u32 = 12;
 /// Stopping short of the stopping point (m) that still counts as arriving.
 pub const STOP_SHORT_TOLERANCE_M: f64 = 0.01;
 
-/// Which switching rule the DP respects.
+/// Which switching rules the DP respects (not a pipeline variant: both solve the optimum).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Variant {
+pub enum Rules {
     /// Any action after any action: the physics' limit.
     Free,
     /// The shield's specification: traction and braking only via a coasting step.
     Switching,
 }
 
-impl Variant {
-    pub const ALL: [Variant; 2] = [Variant::Free, Variant::Switching];
+impl Rules {
+    pub const ALL: [Rules; 2] = [Rules::Free, Rules::Switching];
 
     pub fn as_str(self) -> &'static str {
         match self {
-            Variant::Free => "free",
-            Variant::Switching => "switching",
+            Rules::Free => "free",
+            Rules::Switching => "switching",
         }
     }
 
     /// The policy name in result files.
     pub fn policy_name(self) -> &'static str {
         match self {
-            Variant::Free => "optimal-free",
-            Variant::Switching => "optimal-switching",
+            Rules::Free => "optimal-free",
+            Rules::Switching => "optimal-switching",
         }
     }
 
@@ -110,8 +110,8 @@ impl Variant {
     #[inline]
     pub fn allows(self, prev: Mode, next: Mode) -> bool {
         match self {
-            Variant::Free => true,
-            Variant::Switching => !matches!(
+            Rules::Free => true,
+            Rules::Switching => !matches!(
                 (prev, next),
                 (Mode::Traction, Mode::Braking) | (Mode::Braking, Mode::Traction)
             ),
@@ -121,8 +121,8 @@ impl Variant {
     /// Number of last-mode slots in the DP state.
     fn mode_slots(self) -> usize {
         match self {
-            Variant::Free => 1,
-            Variant::Switching => 3,
+            Rules::Free => 1,
+            Rules::Switching => 3,
         }
     }
 
@@ -130,20 +130,20 @@ impl Variant {
     #[inline]
     fn slot(self, mode: Mode) -> usize {
         match self {
-            Variant::Free => 0,
-            Variant::Switching => mode_index(mode),
+            Rules::Free => 0,
+            Rules::Switching => mode_index(mode),
         }
     }
 }
 
-impl std::str::FromStr for Variant {
+impl std::str::FromStr for Rules {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
-            "free" => Ok(Variant::Free),
-            "switching" => Ok(Variant::Switching),
-            _ => Err(format!("unknown variant `{s}`: use free or switching")),
+            "free" => Ok(Rules::Free),
+            "switching" => Ok(Rules::Switching),
+            _ => Err(format!("unknown rules `{s}`: use free or switching")),
         }
     }
 }
@@ -171,7 +171,7 @@ pub enum TimeLimit {
 /// Grid and model settings of the DP.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OptimalConfig {
-    pub variant: Variant,
+    pub rules: Rules,
     pub time: TimeLimit,
     /// The environment the optimum must be achievable in (distance step, floor, schedule).
     pub env: EnvConfig,
@@ -184,7 +184,7 @@ pub struct OptimalConfig {
 impl Default for OptimalConfig {
     fn default() -> Self {
         OptimalConfig {
-            variant: Variant::Switching,
+            rules: Rules::Switching,
             time: TimeLimit::Scheduled { extra_s: 0.0 },
             env: EnvConfig::default(),
             speed_step_mps: 0.05,
@@ -224,7 +224,7 @@ pub enum OptimalError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct OptimalSolution {
     pub section: String,
-    pub variant: Variant,
+    pub rules: Rules,
     /// The running-time limit (s); `None` for the minimum-time objective.
     pub time_limit_s: Option<f64>,
     /// The price of time the bisection settled on (kWh/s).
@@ -256,13 +256,13 @@ impl OptimalSolution {
     }
 }
 
-/// Solves one section: builds the [`Solver`] and runs `config`'s variant and time limit.
+/// Solves one section: builds the [`Solver`] and runs `config`'s rules and time limit.
 pub fn solve(
     section: &Section,
     vehicle: &Vehicle,
     config: &OptimalConfig,
 ) -> Result<OptimalSolution, OptimalError> {
-    Solver::new(section, vehicle, config)?.solve(config.variant, config.time)
+    Solver::new(section, vehicle, config)?.solve(config.rules, config.time)
 }
 
 /// One end of the bisection's bracket: a price of time, its value function and the greedy
@@ -521,22 +521,22 @@ impl Solver {
         Ok(arrived.then_some(step))
     }
 
-    /// Solves `variant` under `time`: bisection on the price of time.
+    /// Solves `rules` under `time`: bisection on the price of time.
     pub fn solve(
         &self,
-        variant: Variant,
+        rules: Rules,
         time: TimeLimit,
     ) -> Result<OptimalSolution, OptimalError> {
         let limit_s = match time {
             TimeLimit::Scheduled { extra_s } => self.env.scheduled_time_s() + extra_s,
             TimeLimit::Fixed(t) => t,
             TimeLimit::MinimumTime => {
-                let mut fastest = self.side(variant, MINIMUM_TIME_LAMBDA)?.run;
+                let mut fastest = self.side(rules, MINIMUM_TIME_LAMBDA)?.run;
                 fastest.time_limit_s = None;
                 return Ok(fastest);
             }
         };
-        let fastest = Rc::new(self.side(variant, MINIMUM_TIME_LAMBDA)?);
+        let fastest = Rc::new(self.side(rules, MINIMUM_TIME_LAMBDA)?);
         if fastest.run.running_time_s() > limit_s {
             return Err(OptimalError::Infeasible {
                 section: self.env.section_id().to_string(),
@@ -544,7 +544,7 @@ impl Solver {
                 fastest_s: fastest.run.running_time_s(),
             });
         }
-        let slowest = Rc::new(self.side(variant, LAMBDA_FLOOR)?);
+        let slowest = Rc::new(self.side(rules, LAMBDA_FLOOR)?);
         let mut passes = 2;
         let mut best = if slowest.run.running_time_s() <= limit_s {
             slowest.run.clone()
@@ -555,7 +555,7 @@ impl Solver {
             // the cheapest side within the limit need not be the last.
             let mut best = Rc::clone(&hi);
             while passes < MAX_BISECTIONS && hi.lambda / lo.lambda > 1.0 + LAMBDA_RATIO_TOLERANCE {
-                let mid = Rc::new(self.side(variant, (lo.lambda * hi.lambda).sqrt())?);
+                let mid = Rc::new(self.side(rules, (lo.lambda * hi.lambda).sqrt())?);
                 passes += 1;
                 let time_s = mid.run.running_time_s();
                 if time_s <= limit_s {
@@ -572,7 +572,7 @@ impl Solver {
             }
             let mut solution = best.run.clone();
             if limit_s - solution.running_time_s() >= TIME_TOLERANCE_S {
-                if let Some(closer) = self.close_gap(variant, limit_s, &lo, &best)? {
+                if let Some(closer) = self.close_gap(rules, limit_s, &lo, &best)? {
                     if closer.energy_net_kwh() < solution.energy_net_kwh() {
                         solution = closer;
                     }
@@ -586,11 +586,11 @@ impl Solver {
     }
 
     /// One DP pass at price of time `lambda`: backward sweep, then the greedy replay.
-    fn side(&self, variant: Variant, lambda: f64) -> Result<Side, OptimalError> {
-        let values = self.backward(variant, lambda);
-        let actions = self.rollout(variant, lambda, &values, self.env.initial_state())?;
-        let dp_objective = self.departure_value(variant, &values);
-        let run = self.solution(variant, lambda, actions, dp_objective)?;
+    fn side(&self, rules: Rules, lambda: f64) -> Result<Side, OptimalError> {
+        let values = self.backward(rules, lambda);
+        let actions = self.rollout(rules, lambda, &values, self.env.initial_state())?;
+        let dp_objective = self.departure_value(rules, &values);
+        let run = self.solution(rules, lambda, actions, dp_objective)?;
         Ok(Side {
             lambda,
             values,
@@ -599,12 +599,12 @@ impl Solver {
     }
 
     /// The value function at departure (at rest, step 0).
-    fn departure_value(&self, variant: Variant, values: &[f64]) -> f64 {
+    fn departure_value(&self, rules: Rules, values: &[f64]) -> f64 {
         self.value_at(
             values,
-            variant.mode_slots(),
+            rules.mode_slots(),
             0,
-            variant.slot(Mode::Coasting),
+            rules.slot(Mode::Coasting),
             0.0,
         )
     }
@@ -629,7 +629,7 @@ impl Solver {
     /// nothing met the limit.
     fn close_gap<'a>(
         &self,
-        variant: Variant,
+        rules: Rules,
         limit_s: f64,
         lo: &'a Side,
         hi: &'a Side,
@@ -652,7 +652,7 @@ impl Solver {
         while j_over - j_within > 1 {
             let j = (j_within + j_over) / 2;
             let state = lo.run.episode.transitions[j].state;
-            let candidate = self.follow(variant, lo.run.actions[..j].to_vec(), state, hi, hi)?;
+            let candidate = self.follow(rules, lo.run.actions[..j].to_vec(), state, hi, hi)?;
             match keep_within(&mut best, candidate.as_ref(), limit_s) {
                 Some(slack_s) if slack_s < TIME_TOLERANCE_S => return Ok(best),
                 Some(_) => (j_within, within) = (j, candidate.expect("kept")),
@@ -673,7 +673,7 @@ impl Solver {
             let (a_over, a_within) = (over.run.actions[k], within.run.actions[k]);
             let at = |weight: f64, base: &'a Side| {
                 self.intervene(
-                    variant,
+                    rules,
                     &within.run,
                     k,
                     a_over + weight * (a_within - a_over),
@@ -725,7 +725,7 @@ impl Solver {
     /// solution is labelled with `label`'s price and departure value.
     fn intervene<'a>(
         &self,
-        variant: Variant,
+        rules: Rules,
         prefix: &OptimalSolution,
         k: usize,
         action: f64,
@@ -733,7 +733,7 @@ impl Solver {
         label: &Side,
     ) -> Result<Option<Candidate<'a>>, OptimalError> {
         let state = prefix.episode.transitions[k].state;
-        if !variant.allows(state.mode, self.env.mode_of(action)) {
+        if !rules.allows(state.mode, self.env.mode_of(action)) {
             return Ok(None);
         }
         let step = self.env.transition(&state, action)?;
@@ -742,37 +742,37 @@ impl Solver {
         }
         let mut actions = prefix.actions[..k].to_vec();
         actions.push(action);
-        self.follow(variant, actions, step.next, base, label)
+        self.follow(rules, actions, step.next, base, label)
     }
 
     /// `actions`, which lead to `state`, then the greedy policy of `base` from there; `None` if
     /// the policy gets stuck. Labelled with `label`'s price and departure value.
     fn follow<'a>(
         &self,
-        variant: Variant,
+        rules: Rules,
         mut actions: Vec<f64>,
         state: EnvState,
         base: &'a Side,
         label: &Side,
     ) -> Result<Option<Candidate<'a>>, OptimalError> {
         if !state.done {
-            match self.rollout(variant, base.lambda, &base.values, state) {
+            match self.rollout(rules, base.lambda, &base.values, state) {
                 Ok(tail) => actions.extend(tail),
                 Err(OptimalError::Replay { .. }) => return Ok(None),
                 Err(e) => return Err(e),
             }
         }
-        let dp_objective = self.departure_value(variant, &label.values);
-        let run = self.solution(variant, label.lambda, actions, dp_objective)?;
+        let dp_objective = self.departure_value(rules, &label.values);
+        let run = self.solution(rules, label.lambda, actions, dp_objective)?;
         Ok(Some(Candidate { run, base }))
     }
 
     /// Value function `V_k(v, last mode)` of `E_net + lambda T` to go (Bellman backward sweep),
     /// laid out `[k][slot][speed]`.
-    fn backward(&self, variant: Variant, lambda: f64) -> Vec<f64> {
+    fn backward(&self, rules: Rules, lambda: f64) -> Vec<f64> {
         let n = self.env.n_steps() as usize;
         let nv = self.speeds_mps.len();
-        let slots = variant.mode_slots();
+        let slots = rules.mode_slots();
         let layer = slots * nv;
         let mut values = vec![INFEASIBLE; n * layer];
         // Last step: the exact stop, if the previous mode allows its mode.
@@ -781,8 +781,8 @@ impl Solver {
             let Some(stop) = stop else { continue };
             let q = stop.cost_kwh + lambda * stop.dt_s;
             for prev in [Mode::Traction, Mode::Coasting, Mode::Braking] {
-                if variant.allows(prev, stop.mode) {
-                    let cell = &mut last[variant.slot(prev) * nv + i];
+                if rules.allows(prev, stop.mode) {
+                    let cell = &mut last[rules.slot(prev) * nv + i];
                     *cell = cell.min(q);
                 }
             }
@@ -801,7 +801,7 @@ impl Solver {
                     if entry.next == u32::MAX {
                         continue;
                     }
-                    let v = &next[variant.slot(mode) * nv..];
+                    let v = &next[rules.slot(mode) * nv..];
                     let j = entry.next as usize;
                     let to_go = v[j] + f64::from(entry.frac) * (v[j + 1] - v[j]);
                     let q = f64::from(entry.cost_kwh) + lambda * f64::from(entry.dt_s) + to_go;
@@ -809,9 +809,9 @@ impl Solver {
                     best[m] = best[m].min(q);
                 }
                 let [t, c, b] = best;
-                match variant {
-                    Variant::Free => here[i] = t.min(c).min(b).min(INFEASIBLE),
-                    Variant::Switching => {
+                match rules {
+                    Rules::Free => here[i] = t.min(c).min(b).min(INFEASIBLE),
+                    Rules::Switching => {
                         here[i] = t.min(c).min(INFEASIBLE); // after traction
                         here[nv + i] = t.min(c).min(b).min(INFEASIBLE); // after coasting
                         here[2 * nv + i] = b.min(c).min(INFEASIBLE); // after braking
@@ -837,25 +837,25 @@ impl Solver {
     /// driven from `start` to the stopping point: the actions it takes.
     fn rollout(
         &self,
-        variant: Variant,
+        rules: Rules,
         lambda: f64,
         values: &[f64],
         start: EnvState,
     ) -> Result<Vec<f64>, OptimalError> {
-        let steps = self.rollout_steps(variant, lambda, values, start)?;
+        let steps = self.rollout_steps(rules, lambda, values, start)?;
         Ok(steps.iter().map(|s| s.action).collect())
     }
 
     /// [`Solver::rollout`], keeping every step.
     fn rollout_steps(
         &self,
-        variant: Variant,
+        rules: Rules,
         lambda: f64,
         values: &[f64],
         start: EnvState,
     ) -> Result<Vec<crate::sim::env::Step>, OptimalError> {
         let n = self.env.n_steps();
-        let slots = variant.mode_slots();
+        let slots = rules.mode_slots();
         let mut state = start;
         let mut steps = Vec::with_capacity((n - start.step) as usize);
         while !state.done {
@@ -867,13 +867,13 @@ impl Solver {
             };
             let step = if k + 1 == n {
                 match self.stop_step(&state)? {
-                    Some(step) if variant.allows(state.mode, step.mode) => step,
+                    Some(step) if rules.allows(state.mode, step.mode) => step,
                     _ => return Err(stuck()),
                 }
             } else {
                 let mut best: Option<(f64, crate::sim::env::Step)> = None;
                 for (&a, &mode) in self.replay_actions.iter().zip(&self.replay_modes) {
-                    if !variant.allows(state.mode, mode) {
+                    if !rules.allows(state.mode, mode) {
                         continue;
                     }
                     let step = self.env.transition(&state, a)?;
@@ -884,7 +884,7 @@ impl Solver {
                         values,
                         slots,
                         k as usize + 1,
-                        variant.slot(mode),
+                        rules.slot(mode),
                         step.next.vel_mps,
                     );
                     let q = step.energy_traction_kwh - step.energy_regen_kwh
@@ -905,7 +905,7 @@ impl Solver {
     /// Replays `actions` through `run_episode`: the solution's numbers are the environment's.
     fn solution(
         &self,
-        variant: Variant,
+        rules: Rules,
         lambda: f64,
         actions: Vec<f64>,
         dp_objective: f64,
@@ -913,7 +913,7 @@ impl Solver {
         let episode = run_episode(&self.env, |s| actions[s.step as usize])?;
         Ok(OptimalSolution {
             section: self.env.section_id().to_string(),
-            variant,
+            rules,
             time_limit_s: None,
             lambda_kwh_per_s: lambda,
             actions,
@@ -964,10 +964,10 @@ pub(super) mod tests {
     #[test]
     fn replaying_the_actions_reproduces_a_safe_stopping_run() {
         let s = solver("down-4", &OptimalConfig::default());
-        for variant in Variant::ALL {
-            let sol = s.solve(variant, SCHEDULED).unwrap();
+        for rules in Rules::ALL {
+            let sol = s.solve(rules, SCHEDULED).unwrap();
             let replay = run_episode(s.env(), |st| sol.actions[st.step as usize]).unwrap();
-            assert_eq!(replay, sol.episode, "{variant:?}");
+            assert_eq!(replay, sol.episode, "{rules:?}");
             let sum = &sol.episode.summary;
             assert_eq!(sum.overspeed_steps, 0);
             assert!(
@@ -989,7 +989,7 @@ pub(super) mod tests {
     #[test]
     fn switching_variant_never_switches_directly_between_traction_and_braking() {
         let s = solver("up-5", &OptimalConfig::default());
-        let sol = s.solve(Variant::Switching, SCHEDULED).unwrap();
+        let sol = s.solve(Rules::Switching, SCHEDULED).unwrap();
         let modes: Vec<Mode> = sol
             .episode
             .transitions
@@ -997,7 +997,7 @@ pub(super) mod tests {
             .map(|t| t.step.mode)
             .collect();
         for pair in modes.windows(2) {
-            assert!(Variant::Switching.allows(pair[0], pair[1]), "{pair:?}");
+            assert!(Rules::Switching.allows(pair[0], pair[1]), "{pair:?}");
         }
         assert!(modes.contains(&Mode::Traction) && modes.contains(&Mode::Braking));
     }
@@ -1008,13 +1008,13 @@ pub(super) mod tests {
         for section in line.sections() {
             let s = Solver::new(section, line.vehicle(), &OptimalConfig::default()).unwrap();
             let reference = reference::schedule_check(section, line.vehicle()).min_running_time_s;
-            for variant in Variant::ALL {
-                let fastest = s.solve(variant, TimeLimit::MinimumTime).unwrap();
+            for rules in Rules::ALL {
+                let fastest = s.solve(rules, TimeLimit::MinimumTime).unwrap();
                 assert_eq!(fastest.episode.summary.overspeed_steps, 0);
                 let t = fastest.running_time_s();
                 assert!(
                     (t - reference).abs() / reference < 0.01,
-                    "{} {variant:?}: {t} s vs reference {reference} s",
+                    "{} {rules:?}: {t} s vs reference {reference} s",
                     section.id
                 );
             }
@@ -1024,17 +1024,17 @@ pub(super) mod tests {
     #[test]
     fn energy_does_not_increase_as_the_allowed_time_grows() {
         let s = solver("down-4", &OptimalConfig::default());
-        for variant in Variant::ALL {
+        for rules in Rules::ALL {
             let energies: Vec<f64> = [0.0, 5.0, 10.0, 20.0, 30.0, 60.0]
                 .iter()
                 .map(|&extra_s| {
-                    s.solve(variant, TimeLimit::Scheduled { extra_s })
+                    s.solve(rules, TimeLimit::Scheduled { extra_s })
                         .unwrap()
                         .energy_net_kwh()
                 })
                 .collect();
             for w in energies.windows(2) {
-                assert!(w[1] <= w[0], "{variant:?}: {energies:?}");
+                assert!(w[1] <= w[0], "{rules:?}: {energies:?}");
             }
             assert!(energies[5] < energies[0], "{energies:?}");
         }
@@ -1046,17 +1046,17 @@ pub(super) mod tests {
     #[test]
     fn the_running_time_sits_at_the_limit_across_a_tie() {
         let s = solver("down-1", &OptimalConfig::default());
-        for variant in Variant::ALL {
-            let sol = s.solve(variant, SCHEDULED).unwrap();
+        for rules in Rules::ALL {
+            let sol = s.solve(rules, SCHEDULED).unwrap();
             let slack_s = sol.time_limit_s.unwrap() - sol.running_time_s();
             assert!(
                 (0.0..TIME_TOLERANCE_S).contains(&slack_s),
-                "{variant:?}: {slack_s} s"
+                "{rules:?}: {slack_s} s"
             );
-            let fast_side = s.side(variant, sol.lambda_kwh_per_s).unwrap().run;
+            let fast_side = s.side(rules, sol.lambda_kwh_per_s).unwrap().run;
             assert!(
                 sol.energy_net_kwh() < fast_side.energy_net_kwh(),
-                "{variant:?}: {} vs {} kWh at {} s",
+                "{rules:?}: {} vs {} kWh at {} s",
                 sol.energy_net_kwh(),
                 fast_side.energy_net_kwh(),
                 fast_side.running_time_s()
@@ -1072,7 +1072,7 @@ pub(super) mod tests {
         let controller = FixedController::new(FixedPolicy::FlatOut, section, line.vehicle());
         let flat = run_episode(s.env(), |st| controller.action(s.env(), st)).unwrap();
         let t = flat.summary.running_time_s;
-        let sol = s.solve(Variant::Free, TimeLimit::Fixed(t)).unwrap();
+        let sol = s.solve(Rules::Free, TimeLimit::Fixed(t)).unwrap();
         assert!(sol.running_time_s() <= t);
         assert!(
             sol.energy_net_kwh() <= flat.summary.energy_net_kwh(),
@@ -1085,7 +1085,7 @@ pub(super) mod tests {
     #[test]
     fn a_time_below_the_fastest_run_is_an_error() {
         let s = solver("down-4", &OptimalConfig::default());
-        match s.solve(Variant::Free, TimeLimit::Fixed(50.0)) {
+        match s.solve(Rules::Free, TimeLimit::Fixed(50.0)) {
             Err(OptimalError::Infeasible { fastest_s, .. }) => assert!(fastest_s > 50.0),
             other => panic!("expected infeasible, got {other:?}"),
         }

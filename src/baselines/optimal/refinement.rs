@@ -3,7 +3,7 @@
 //! ([`Refinement::Distance`], which changes the environment too), so a reader can see how far
 //! the reported optimum is from converged. Apart from the solver: it only calls it.
 
-use super::{OptimalConfig, OptimalError, OptimalSolution, Solver, Variant};
+use super::{OptimalConfig, OptimalError, OptimalSolution, Solver, Rules};
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Section;
 use crate::sim::vehicle::Vehicle;
@@ -56,7 +56,7 @@ impl Refinement {
     }
 }
 
-/// One comparison of the refinement study: the same variant and time limit on the base grids
+/// One comparison of the refinement study: the same rules and time limit on the base grids
 /// and on the refined ones.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RefinementRow {
@@ -93,7 +93,7 @@ impl RefinementRow {
     }
 }
 
-/// One line: section, variant, refinement, time limit, both solutions' energies and running
+/// One line: section, rules, refinement, time limit, both solutions' energies and running
 /// times, the change in % of net and of traction energy, and `ok` / `OVER` for the criterion.
 impl std::fmt::Display for RefinementRow {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -103,7 +103,7 @@ impl std::fmt::Display for RefinementRow {
             "{} {} {} T={:.3} s base net={:.4} kWh traction={:.4} kWh ({:.3} s) refined net={:.4} \
              kWh traction={:.4} kWh ({:.3} s) change={:+.3} % of net, {:+.3} % of traction {}",
             b.section,
-            b.variant.as_str(),
+            b.rules.as_str(),
             self.refinement.as_str(),
             b.time_limit_s.unwrap_or(f64::NAN),
             b.energy_net_kwh(),
@@ -124,7 +124,7 @@ impl std::fmt::Display for RefinementRow {
 }
 
 /// The grid refinement study of one section: both variants under `config.time` on `config`'s
-/// grids, and again with each [`Refinement`]: one row per refinement and variant.
+/// grids, and again with each [`Refinement`]: one row per refinement and rule set.
 pub fn refinement_study(
     section: &Section,
     vehicle: &Vehicle,
@@ -132,7 +132,7 @@ pub fn refinement_study(
 ) -> Result<Vec<RefinementRow>, OptimalError> {
     let both = |config: &OptimalConfig| {
         let solver = Solver::new(section, vehicle, config)?;
-        Variant::ALL
+        Rules::ALL
             .iter()
             .map(|&v| solver.solve(v, config.time))
             .collect::<Result<Vec<_>, _>>()
@@ -203,7 +203,7 @@ mod tests {
                 assert!(
                     (0.0..TIGHT_TIME_S).contains(&slack_s),
                     "{id} {:?}: {slack_s} s under the limit",
-                    sol.variant
+                    sol.rules
                 );
                 assert_eq!(sol.episode.summary.overspeed_steps, 0);
             }
@@ -213,7 +213,7 @@ mod tests {
                     distance_model_shift(section, line.vehicle(), &config, b).unwrap();
                 println!(
                     "{id} {}: the base actions on dx/2: {dt_s:+.3} s, net {dnet_kwh:+.4} kWh",
-                    b.variant.as_str()
+                    b.rules.as_str()
                 );
             }
         }
