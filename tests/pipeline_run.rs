@@ -9,7 +9,7 @@ use std::process::Stdio;
 use std::time::Duration;
 
 use pipeline_support::*;
-use ssa_drl::pipeline::cell::{cell_key, CellState, Status};
+use ssa_drl::pipeline::cell::{cell_key, CellState, Status, RESULTS_MODEL_VERSION};
 
 const SECTIONS: [&str; 3] = ["up-1", "up-3", "down-2"];
 const ALGOS: [&str; 2] = ["flat-out", "switching:600"];
@@ -118,7 +118,13 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
     };
     rewrite("up-1", &|st| {
         st.version = "0.0.0".into();
-        st.key = cell_key(&st.config, "0.0.0");
+        st.key = cell_key(&st.config, "0.0.0", st.results_model);
+    });
+    // Results of an older results model are stale even where config and version agree.
+    let older = RESULTS_MODEL_VERSION - 1;
+    rewrite("down-1", &|st| {
+        st.results_model = older;
+        st.key = cell_key(&st.config, &st.version, older);
     });
     rewrite("up-3", &|st| st.status = Status::Failed);
     rewrite("down-2", &|st| st.status = Status::Running);
@@ -142,6 +148,10 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
         shown(&lines, "down-2").starts_with("run   interrupted before"),
         "{lines:?}"
     );
+    assert!(
+        shown(&lines, "down-1").starts_with("run   stale: results model changed"),
+        "{lines:?}"
+    );
     let lines = plan_lines(&pipeline, &results, &["--rerun-failed"]);
     assert!(
         shown(&lines, "up-3").starts_with("run   failed before"),
@@ -152,9 +162,22 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
     assert!(!out.status.success());
     let summary = stdout(&out);
     assert!(
-        summary.contains("2 ran, 3 already done, 0 failed, 1 failed before"),
+        summary.contains("3 ran, 2 already done, 0 failed, 1 failed before"),
         "{summary}"
     );
+    // The stale cell was rerun by this model: its state and every table say so.
+    let stale = flat_out_cell(&results, "down-1", 1);
+    let state = CellState::read(&stale).unwrap().unwrap();
+    assert_eq!(state.results_model, RESULTS_MODEL_VERSION);
+    assert_eq!(state.status, Status::Done);
+    for table in ["episodes", "steps", "timings"] {
+        let meta = metadata(&stale.join(format!("{table}.parquet")));
+        assert_eq!(
+            meta["ssa_drl.results_model_version"],
+            RESULTS_MODEL_VERSION.to_string(),
+            "{table}"
+        );
+    }
     run_pipeline_ok(&pipeline, &results, &["--rerun-failed"]);
 
     // A changed setting reruns every cell, with its reason.

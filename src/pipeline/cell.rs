@@ -19,7 +19,9 @@ use sha2::{Digest, Sha256};
 
 use super::error::PipelineError;
 use super::sections::CellHyper;
-use super::vocabulary::{hex, serialize_variant, variant_name, Algo, Experiment, ExperimentConfig, Variant};
+use super::vocabulary::{
+    hex, serialize_variant, variant_name, Algo, Experiment, ExperimentConfig, Variant,
+};
 use crate::results::write_text_atomic;
 use crate::sim::env::EnvConfig;
 
@@ -327,7 +329,10 @@ mod tests {
         let mut c = config();
         c.env.reward.comfort_penalty = 11.0;
         assert_ne!(a.key, Cell::new(c).key);
-        assert_ne!(a.key, cell_key(&a.config_toml, "9.9.9", RESULTS_MODEL_VERSION));
+        assert_ne!(
+            a.key,
+            cell_key(&a.config_toml, "9.9.9", RESULTS_MODEL_VERSION)
+        );
         assert_ne!(
             a.key,
             cell_key(&a.config_toml, CODE_VERSION, RESULTS_MODEL_VERSION + 1)

@@ -400,12 +400,15 @@ impl Validator<'_> {
         let mut variants = Vec::new();
         for (i, name) in names.iter().enumerate() {
             let key = format!("grid.variants[{i}]");
-            let v = Variant::ALL.into_iter().find(|v| v.as_str() == name).ok_or_else(|| {
-                self.err(
-                    &key,
-                    format!("unknown variant `{name}` (known: drl, shield, ssa)"),
-                )
-            })?;
+            let v = Variant::ALL
+                .into_iter()
+                .find(|v| v.as_str() == name)
+                .ok_or_else(|| {
+                    self.err(
+                        &key,
+                        format!("unknown variant `{name}` (known: drl, shield, ssa)"),
+                    )
+                })?;
             if variants.contains(&v) {
                 return Err(self.err(key, format!("variant `{name}` is listed twice")));
             }
@@ -494,4 +497,3 @@ impl Validator<'_> {
             .collect()
     }
 }
-

@@ -24,7 +24,7 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use super::error::PipelineError;
-use super::sections::{reads_key, CellHyper, Checked, HyperSettings, Problem, problem};
+use super::sections::{problem, reads_key, CellHyper, Checked, HyperSettings, Problem};
 use super::vocabulary::{hex, Algo, Variant};
 use crate::shield::{Shield, ShieldConfig};
 use crate::sim::env::{EnvConfig, EnvError, TrainEnv};
@@ -88,7 +88,6 @@ impl Settings {
         rest.split('.')
             .try_fold(value, |v, p| v.as_table().and_then(|t| t.get(p)).cloned())
     }
-
 }
 
 /// Sets `path` in `target` through its TOML form, so the raw struct checks names and types.

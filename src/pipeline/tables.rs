@@ -8,13 +8,13 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use arrow_array::RecordBatch;
 
 use super::cell::{Cell, CODE_VERSION, RESULTS_MODEL_VERSION};
-use super::runners::{CellTables, EpisodeRow, StepExtra};
+use super::runners::{CellTables, EpisodeRow, StepExtra, TimingRow};
 use crate::results::trajectory::trajectory_batch;
 use crate::results::{write_parquet_atomic, Columns, ResultsError};
-use crate::ssa::ImitationStatus;
+use crate::ssa::PhaseTimes;
 
 /// Version of the tables' schemas; bump it with any change to a column.
-pub const SCHEMA_VERSION: &str = "4";
+pub const SCHEMA_VERSION: &str = "6";
 pub const TABLES: [&str; 4] = ["episodes", "steps", "interventions", "timings"];
 
 /// Facts about the run shared by every cell: code and machine.
@@ -123,7 +123,7 @@ fn deployed_policy(r: &EpisodeRow) -> &'static str {
     r.policy.map_or("none", |p| p.deployed.as_str())
 }
 
-fn nan_or(i: Option<ImitationStatus>, f: impl Fn(&ImitationStatus) -> f64) -> f64 {
+fn nan_or<T>(i: Option<T>, f: impl Fn(&T) -> f64) -> f64 {
     i.as_ref().map_or(f64::NAN, f)
 }
 
@@ -131,6 +131,7 @@ fn episodes_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
     let e = &t.episodes;
     let s = || e.iter().map(|r| &r.summary);
     let imitation = || e.iter().map(|r| r.policy.and_then(|p| p.imitation));
+    let learning = || e.iter().map(|r| r.policy.and_then(|p| p.learning));
     Columns::new()
         .dict("phase", e.iter().map(|r| r.phase.as_str()))
         .u32("episode", e.iter().map(|r| r.episode))
@@ -163,6 +164,28 @@ fn episodes_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
         .f64(
             "noise_floor_max",
             imitation().map(|i| nan_or(i, |i| i.noise_floor)),
+        )
+        .f64("reward_energy", s().map(|s| s.reward_energy))
+        .f64("reward_time_steps", s().map(|s| s.reward_time_steps))
+        .f64("reward_time_terminal", s().map(|s| s.reward_time_terminal))
+        .f64("reward_comfort", s().map(|s| s.reward_comfort))
+        .u32("updates", learning().map(|l| l.map_or(0, |l| l.updates)))
+        .f64(
+            "critic_loss",
+            learning().map(|l| nan_or(l, |l| l.critic_loss)),
+        )
+        .f64(
+            "actor_loss",
+            learning().map(|l| nan_or(l, |l| l.actor_loss)),
+        )
+        .f64(
+            "value_loss",
+            learning().map(|l| nan_or(l, |l| l.value_loss)),
+        )
+        .f64("q_start", learning().map(|l| nan_or(l, |l| l.q_start)))
+        .f64(
+            "discounted_return",
+            learning().map(|l| nan_or(l, |l| l.discounted_return)),
         )
         .into_batch("episodes")
 }
@@ -268,7 +291,36 @@ fn timings_batch(t: &CellTables) -> Result<RecordBatch, ResultsError> {
                 }
             }),
         )
+        .f64("policy_s", phase_s(r, |p| p.policy_s))
+        .f64("shield_s", phase_s(r, |p| p.shield_s))
+        .f64("tree_s", phase_s(r, |p| p.tree_s))
+        .u64("tree_searches", phase_n(r, |p| p.tree_searches))
+        .f64("env_step_s", phase_s(r, |p| p.env_step_s))
+        .f64("agent_update_s", phase_s(r, |p| p.agent_update_s))
+        .u64("agent_updates", phase_n(r, |p| p.agent_updates))
+        .f64("bc_update_s", phase_s(r, |p| p.bc_update_s))
+        .u64("bc_updates", phase_n(r, |p| p.bc_updates))
+        .f64("deployment_check_s", phase_s(r, |p| p.deployment_check_s))
+        .u64("deployment_checks", phase_n(r, |p| p.deployment_checks))
+        .f64("bookkeeping_s", phase_s(r, |p| p.bookkeeping_s))
         .into_batch("timings")
+}
+
+/// One phase's seconds per row; NaN where the runner is not instrumented (fixed, optimal).
+fn phase_s<'a>(
+    rows: &'a [TimingRow],
+    f: impl Fn(&PhaseTimes) -> f64 + 'a,
+) -> impl Iterator<Item = f64> + 'a {
+    rows.iter()
+        .map(move |r| r.phases.as_ref().map_or(f64::NAN, &f))
+}
+
+/// One phase's count per row; 0 where the runner is not instrumented.
+fn phase_n<'a>(
+    rows: &'a [TimingRow],
+    f: impl Fn(&PhaseTimes) -> u64 + 'a,
+) -> impl Iterator<Item = u64> + 'a {
+    rows.iter().map(move |r| r.phases.as_ref().map_or(0, &f))
 }
 
 /// `time` as `YYYY-MM-DDTHH:MM:SS.mmmZ` (UTC).

@@ -350,6 +350,58 @@ pub struct EpisodeResult {
     pub deployed: PolicyKind,
     /// `ssa` training: the deployment check after this episode; `None` otherwise.
     pub imitation: Option<ImitationStatus>,
+    /// Training: what the agent's updates did during the episode; `None` in execution.
+    pub learning: Option<LearningStats>,
+}
+
+/// One training episode's learning diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearningStats {
+    /// Agent updates during the episode.
+    pub updates: u32,
+    /// Means of [`crate::agents::UpdateStats`] over the episode's updates (NaN without one).
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub value_loss: f64,
+    /// The critic's `Q(s_0, a_0)` for the executed first action, before the episode's updates,
+    /// and the discounted return `sum_t gamma^t r_t` that followed; both in the replay buffer's
+    /// reward units (`training.reward_scale` times the reward), so they agree once the critic
+    /// has learnt the return's scale.
+    pub q_start: f64,
+    pub discounted_return: f64,
+}
+
+impl LearningStats {
+    fn new() -> LearningStats {
+        LearningStats {
+            updates: 0,
+            critic_loss: 0.0,
+            actor_loss: 0.0,
+            value_loss: 0.0,
+            q_start: f64::NAN,
+            discounted_return: 0.0,
+        }
+    }
+
+    fn add(&mut self, u: &crate::agents::UpdateStats) {
+        self.updates += 1;
+        self.critic_loss += f64::from(u.critic_loss);
+        self.actor_loss += f64::from(u.actor_loss);
+        self.value_loss += f64::from(u.value_loss);
+    }
+
+    /// Sums to means.
+    fn finish(mut self) -> LearningStats {
+        let n = f64::from(self.updates);
+        for x in [
+            &mut self.critic_loss,
+            &mut self.actor_loss,
+            &mut self.value_loss,
+        ] {
+            *x = if n > 0.0 { *x / n } else { f64::NAN };
+        }
+        self
+    }
 }
 
 /// Which policy is (or would be) deployed.
@@ -409,7 +461,52 @@ impl EpisodeResult {
             interventions: Vec::new(),
             deployed: PolicyKind::Actor,
             imitation: None,
+            learning: None,
         }
+    }
+}
+
+/// Where one phase of a run (training or execution) spent its wall time (s), with the counts
+/// that turn each into a unit cost: what a configuration costs, and what a cost model
+/// calibrates on.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PhaseTimes {
+    /// The policy's proposal: the exploring agent in training, the deployed policy in execution.
+    pub policy_s: f64,
+    /// The shield's decision on each proposal (`lambda_S`, `A'`), without the tree.
+    pub shield_s: f64,
+    /// Searching-tree searches (Algorithm 1), and how many ran.
+    pub tree_s: f64,
+    pub tree_searches: u64,
+    /// The executed steps: the environment's transition and the monitor's step.
+    pub env_step_s: f64,
+    pub env_steps: u64,
+    /// Agent updates, and how many ran.
+    pub agent_update_s: f64,
+    pub agent_updates: u64,
+    /// mu-hat's behaviour-cloning updates (`\label{addup}`), and how many ran.
+    pub bc_update_s: f64,
+    pub bc_updates: u64,
+    /// Deployment checks of mu-hat on D-hat, and how many ran.
+    pub deployment_check_s: f64,
+    pub deployment_checks: u64,
+    /// Replay and D-hat bookkeeping and the learning diagnostics (critic at the start state,
+    /// noise-free actions).
+    pub bookkeeping_s: f64,
+}
+
+impl PhaseTimes {
+    /// Adds the wall time since `since` to `slot` and returns now, so consecutive phases chain.
+    fn lap(slot: &mut f64, since: Instant) -> Instant {
+        let now = Instant::now();
+        *slot += now.duration_since(since).as_secs_f64();
+        now
+    }
+
+    fn add_protection(&mut self, p: &Protected) {
+        self.shield_s += p.shield_s;
+        self.tree_s += p.tree_s;
+        self.tree_searches += u64::from(p.searched);
     }
 }
 
@@ -428,6 +525,9 @@ pub struct SsaRun {
     pub imitation: Option<DeploymentCheck>,
     pub training_wall_s: f64,
     pub execution_wall_s: f64,
+    /// Where the training and execution wall times went.
+    pub training_phases: PhaseTimes,
+    pub execution_phases: PhaseTimes,
 }
 
 /// The short reason of an intervention, for tables.
@@ -445,6 +545,22 @@ fn reason(i: &Intervention) -> String {
 struct Protected {
     executed: f64,
     intervention: Option<InterventionDetail>,
+    /// Wall time of the shield's decision and of the tree's search (s); whether a search ran.
+    shield_s: f64,
+    tree_s: f64,
+    searched: bool,
+}
+
+impl Protected {
+    fn unprotected(proposed: f64) -> Protected {
+        Protected {
+            executed: proposed,
+            intervention: None,
+            shield_s: 0.0,
+            tree_s: 0.0,
+            searched: false,
+        }
+    }
 }
 
 /// The run's moving parts, so one function can serve training and execution.
@@ -480,20 +596,21 @@ impl<'a> Loop<'a> {
         t: u64,
     ) -> Result<Protected, SsaError> {
         if self.variant == Variant::Drl {
-            return Ok(Protected {
-                executed: proposed,
-                intervention: None,
-            });
+            return Ok(Protected::unprotected(proposed));
         }
+        let start = Instant::now();
         let decision = self.shield.decide(s, proposed)?;
         let Some(record) = decision.intervention else {
             return Ok(Protected {
-                executed: proposed,
-                intervention: None,
+                shield_s: start.elapsed().as_secs_f64(),
+                ..Protected::unprotected(proposed)
             });
         };
-        let executed = if self.variant == Variant::Ssa {
+        let searched = self.variant == Variant::Ssa;
+        let (mut shield_s, mut tree_s) = (0.0, 0.0);
+        let executed = if searched {
             let candidates = self.shield.safe_actions(s);
+            let tree_start = PhaseTimes::lap(&mut shield_s, start);
             let request = SearchRequest {
                 state: &s.env,
                 monitor: s.q,
@@ -501,12 +618,18 @@ impl<'a> Loop<'a> {
                 t,
                 record: false,
             };
-            search(self.env, tree, self.shield, proposer, self.rng, &request)?.action
+            let action = search(self.env, tree, self.shield, proposer, self.rng, &request)?.action;
+            PhaseTimes::lap(&mut tree_s, tree_start);
+            action
         } else {
+            PhaseTimes::lap(&mut shield_s, start);
             decision.action
         };
         Ok(Protected {
             executed,
+            shield_s,
+            tree_s,
+            searched,
             intervention: Some(InterventionDetail {
                 step: s.env.step,
                 loc_m: s.env.loc_m,
@@ -551,6 +674,7 @@ pub fn run(
     // The tree's activations, kept across steps: a fresh cache per search costs page faults.
     let mut tree_cache = MlpCache::new();
     let mut last_check = None;
+    let mut phases = PhaseTimes::default();
     for episode in 0..config.training.episodes {
         if stop() {
             return Err(SsaError::Interrupted);
@@ -560,11 +684,14 @@ pub fn run(
             && episode.is_multiple_of(config.record_training_every);
         let mut result = EpisodeResult::new(true, episode);
         let mut trajectory = Trajectory::new(OBS_DIM, u64::from(episode));
+        let mut learning = LearningStats::new();
+        let mut discount = 1.0;
         let mut s = shield.initial_state();
         while !s.env.done {
             let obs = lp.norm.observe(&s.env);
             let t0 = Instant::now();
             let proposed = f64::from(agent.explore(&obs)).clamp(-1.0, 1.0);
+            PhaseTimes::lap(&mut phases.policy_s, t0);
             let mut proposer = AgentProposer {
                 agent: &mut *agent,
                 norm: lp.norm,
@@ -573,10 +700,14 @@ pub fn run(
             let choice = lp.protect(&mut proposer, &config.search, &s, proposed, total_steps);
             tree_cache = proposer.cache;
             let choice = choice?;
+            phases.add_protection(&choice);
             let get_action_s = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
             let checked = shield.check(&s, choice.executed)?;
             let transition_s = t1.elapsed().as_secs_f64();
+            phases.env_step_s += transition_s;
+            phases.env_steps += 1;
+            let bookkeeping = Instant::now();
             let step = checked.step;
             let overspeed_ends = variant == Variant::Drl && step.overspeed;
             let mut reward = step.reward.total;
@@ -584,6 +715,11 @@ pub fn run(
                 reward -= config.overspeed_penalty;
             }
             let scale = f64::from(config.training.reward_scale);
+            if s.env.step == 0 {
+                learning.q_start = f64::from(agent.q_value(&obs, choice.executed as f32));
+            }
+            learning.discounted_return += discount * reward * scale;
+            discount *= f64::from(agent.gamma());
             agent.remember(&Experience {
                 obs: obs.to_vec(),
                 action: choice.executed as f32,
@@ -623,11 +759,16 @@ pub fn run(
             }
             s = checked.next;
             total_steps += 1;
+            let mut lap = PhaseTimes::lap(&mut phases.bookkeeping_s, bookkeeping);
             let t = &config.training;
             if total_steps > t.warmup_steps && total_steps.is_multiple_of(t.update_every) {
-                agent.update();
+                learning.add(&agent.update());
+                lap = PhaseTimes::lap(&mut phases.agent_update_s, lap);
+                phases.agent_updates += 1;
                 if variant == Variant::Ssa {
                     bc_update(&mut mu_hat, &d_hat, &config.imitation, actor_lr, lp.rng);
+                    PhaseTimes::lap(&mut phases.bc_update_s, lap);
+                    phases.bc_updates += 1;
                 }
             }
             if overspeed_ends {
@@ -638,13 +779,17 @@ pub fn run(
             if s.env.done {
                 d_hat.offer(trajectory);
             }
+            let check_start = Instant::now();
             let check = check_deployment(&mut mu_hat, &*agent, &d_hat, &config.imitation);
+            PhaseTimes::lap(&mut phases.deployment_check_s, check_start);
+            phases.deployment_checks += 1;
             result.imitation = Some(ImitationStatus::new(&check, d_hat.len()));
             if check.deploy {
                 result.deployed = PolicyKind::MuHat;
             }
             last_check = Some(check);
         }
+        result.learning = Some(learning.finish());
         training.push(result);
         progress(u64::from(episode) + 1);
     }
@@ -667,12 +812,21 @@ pub fn run(
         cache: MlpCache::new(),
     };
     let tree = execution_search(&config.search);
+    let mut execution_phases = PhaseTimes::default();
     for episode in 0..config.execution_episodes {
         if stop() {
             return Err(SsaError::Interrupted);
         }
         let proposal = |d: &DeployedProposer, obs: &[f32]| d.act(obs);
-        execution.push(execute(&mut lp, &mut deployed, &tree, episode, &proposal)?);
+        let result = execute(
+            &mut lp,
+            &mut deployed,
+            &tree,
+            episode,
+            &proposal,
+            &mut execution_phases,
+        )?;
+        execution.push(result);
         progress(u64::from(config.training.episodes + episode) + 1);
     }
     Ok(SsaRun {
@@ -683,6 +837,8 @@ pub fn run(
         imitation,
         training_wall_s,
         execution_wall_s: start.elapsed().as_secs_f64(),
+        training_phases: phases,
+        execution_phases,
     })
 }
 
@@ -739,6 +895,7 @@ fn execute(
     tree: &SearchConfig,
     episode: u32,
     proposal: &dyn Fn(&DeployedProposer, &[f32]) -> f32,
+    phases: &mut PhaseTimes,
 ) -> Result<EpisodeResult, SsaError> {
     let mut result = EpisodeResult::new(false, episode);
     result.deployed = match deployed.policy {
@@ -751,11 +908,15 @@ fn execute(
         let obs = lp.norm.observe(&s.env);
         let t0 = Instant::now();
         let proposed = f64::from(proposal(deployed, &obs)).clamp(-1.0, 1.0);
+        PhaseTimes::lap(&mut phases.policy_s, t0);
         let choice = lp.protect(deployed, tree, &s, proposed, t)?;
+        phases.add_protection(&choice);
         let get_action_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let checked = lp.shield.check(&s, choice.executed)?;
         let transition_s = t1.elapsed().as_secs_f64();
+        phases.env_step_s += transition_s;
+        phases.env_steps += 1;
         result.summary.add(&checked.step);
         if let Some(i) = choice.intervention {
             result.protects += 1;
@@ -930,6 +1091,12 @@ mod tests {
             &mut |_| {},
         )
         .unwrap();
+        // Training rows carry the learning diagnostics (the second episode runs updates: the
+        // warm-up is 50 steps); execution rows do not.
+        let l = run.training[1].learning.expect("training diagnostics");
+        assert!(l.updates > 0 && l.critic_loss.is_finite() && l.q_start.is_finite());
+        assert!(l.discounted_return < 0.0, "{l:?}");
+        assert!(run.execution.iter().all(|e| e.learning.is_none()));
         let key = |e: &EpisodeResult| (e.summary, e.protects, e.interventions.clone());
         let first = key(&run.execution[0]);
         assert!(first.1 > 0, "the untrained actor is corrected in execution");

@@ -522,11 +522,7 @@ impl Solver {
     }
 
     /// Solves `rules` under `time`: bisection on the price of time.
-    pub fn solve(
-        &self,
-        rules: Rules,
-        time: TimeLimit,
-    ) -> Result<OptimalSolution, OptimalError> {
+    pub fn solve(&self, rules: Rules, time: TimeLimit) -> Result<OptimalSolution, OptimalError> {
         let limit_s = match time {
             TimeLimit::Scheduled { extra_s } => self.env.scheduled_time_s() + extra_s,
             TimeLimit::Fixed(t) => t,

@@ -3,7 +3,7 @@
 //! ([`Refinement::Distance`], which changes the environment too), so a reader can see how far
 //! the reported optimum is from converged. Apart from the solver: it only calls it.
 
-use super::{OptimalConfig, OptimalError, OptimalSolution, Solver, Rules};
+use super::{OptimalConfig, OptimalError, OptimalSolution, Rules, Solver};
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Section;
 use crate::sim::vehicle::Vehicle;

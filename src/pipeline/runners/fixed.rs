@@ -4,7 +4,9 @@ use std::time::Instant;
 
 use rand_chacha::ChaCha8Rng;
 
-use super::{CellContext, CellRunner, CellTables, EpisodeRow, EpisodeSteps, Phase, RunnerError, TimingRow};
+use super::{
+    CellContext, CellRunner, CellTables, EpisodeRow, EpisodeSteps, Phase, RunnerError, TimingRow,
+};
 use crate::baselines::fixed::{FixedController, FixedPolicy};
 use crate::sim::episode::run_episode;
 
@@ -45,6 +47,7 @@ impl CellRunner for FixedRunner {
             episodes: ctx.config.execution_episodes,
             steps,
             wall_time_s: start.elapsed().as_secs_f64(),
+            phases: None,
         });
         Ok(tables)
     }

@@ -130,12 +130,14 @@ impl CellRunner for LearnedRunner {
             episodes: run.training.len() as u32,
             steps: steps(&run.training),
             wall_time_s: run.training_wall_s,
+            phases: Some(run.training_phases),
         });
         tables.timings.push(TimingRow {
             phase: Phase::Execution.as_str(),
             episodes: run.execution.len() as u32,
             steps: steps(&run.execution),
             wall_time_s: run.execution_wall_s,
+            phases: Some(run.execution_phases),
         });
         if variant.protects() {
             add_supervision(&mut tables, &shield);
@@ -258,7 +260,7 @@ pub(super) fn execute_trained(
             },
         };
         let start = Instant::now();
-        let results = execute_policy(
+        let (results, phases) = execute_policy(
             agent.as_mut(),
             &shield,
             variant,
@@ -279,6 +281,7 @@ pub(super) fn execute_trained(
             episodes,
             steps: results.iter().map(|r| u64::from(r.summary.steps)).sum(),
             wall_time_s,
+            phases: Some(phases),
         });
     }
     if variant.protects() {

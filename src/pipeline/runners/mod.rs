@@ -30,7 +30,7 @@ use crate::sim::episode::{EpisodeSummary, Transition};
 use crate::sim::line::Section;
 use crate::sim::units::mps_to_kmh;
 use crate::sim::vehicle::Vehicle;
-use crate::ssa::{EpisodeResult, SsaError};
+use crate::ssa::{EpisodeResult, PhaseTimes, SsaError};
 
 /// Training or execution (the paper trains, then executes the trained policy).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,6 +72,8 @@ pub struct EpisodeRow {
 pub struct EpisodePolicy {
     pub deployed: crate::ssa::PolicyKind,
     pub imitation: Option<crate::ssa::ImitationStatus>,
+    /// Training rows: the agent's learning diagnostics.
+    pub learning: Option<crate::ssa::LearningStats>,
 }
 
 /// The steps of one recorded episode (the steps table holds execution episodes).
@@ -117,6 +119,8 @@ pub struct TimingRow {
     pub episodes: u32,
     pub steps: u64,
     pub wall_time_s: f64,
+    /// Where Algorithm 2's wall time went (`None`: fixed and optimal cells, not instrumented).
+    pub phases: Option<PhaseTimes>,
 }
 
 /// Everything a cell produces.
@@ -208,12 +212,7 @@ fn ssa_error(e: SsaError) -> RunnerError {
 }
 
 /// One episode's rows: the episode, its recorded steps, its interventions.
-fn push_result(
-    tables: &mut CellTables,
-    env: &TrainEnv,
-    phase: Phase,
-    r: &EpisodeResult,
-) {
+fn push_result(tables: &mut CellTables, env: &TrainEnv, phase: Phase, r: &EpisodeResult) {
     tables.episodes.push(EpisodeRow {
         phase,
         episode: r.episode,
@@ -223,6 +222,7 @@ fn push_result(
         policy: Some(EpisodePolicy {
             deployed: r.deployed,
             imitation: r.imitation,
+            learning: r.learning,
         }),
     });
     if !r.steps.is_empty() {

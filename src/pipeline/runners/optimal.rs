@@ -4,7 +4,9 @@ use std::time::Instant;
 
 use rand_chacha::ChaCha8Rng;
 
-use super::{CellContext, CellRunner, CellTables, EpisodeRow, EpisodeSteps, Phase, RunnerError, TimingRow};
+use super::{
+    CellContext, CellRunner, CellTables, EpisodeRow, EpisodeSteps, Phase, RunnerError, TimingRow,
+};
 use crate::baselines::optimal::{solve, OptimalConfig};
 
 /// The optimal-control baseline: one deterministic DP solve under the scheduled running time,
@@ -47,6 +49,7 @@ impl CellRunner for OptimalRunner {
             episodes: ctx.config.execution_episodes,
             steps: u64::from(summary.steps),
             wall_time_s: start.elapsed().as_secs_f64(),
+            phases: None,
         });
         Ok(tables)
     }
