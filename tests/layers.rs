@@ -160,3 +160,109 @@ fn the_checker_sees_an_upward_import() {
         ["pipeline", "sim"].iter().map(|s| s.to_string()).collect()
     );
 }
+
+/// The pipeline's sub-modules, lowest first (the order of `src/pipeline/mod.rs`): each may import
+/// only the ones before it, so the parser, the cells, the sections and the runners share one
+/// vocabulary instead of importing each other.
+const PIPELINE_LAYERS: &[&str] = &[
+    "error",
+    "vocabulary",
+    "sections",
+    "sweep",
+    "experiments",
+    "cell",
+    "spec",
+    "runners",
+    "tables",
+    "run",
+];
+
+/// The identifiers a path prefix reaches in `code`: `prefix::name` and `prefix::{a, b::c}`.
+fn names_after(code: &str, prefix: &str) -> BTreeSet<String> {
+    let ident = |s: &str| -> String {
+        s.trim_start()
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
+    let mut found = BTreeSet::new();
+    for (i, _) in code.match_indices(prefix) {
+        // `super::` inside `super::super::` is a different path.
+        if code[..i].ends_with("super::") {
+            continue;
+        }
+        let after = &code[i + prefix.len()..];
+        if let Some(group) = after.strip_prefix('{') {
+            let group = &group[..group.find('}').unwrap_or(group.len())];
+            found.extend(group.split(',').map(ident));
+        } else {
+            found.insert(ident(after));
+        }
+    }
+    found.retain(|n| !matches!(n.as_str(), "" | "super" | "self" | "crate"));
+    found
+}
+
+#[test]
+fn the_pipeline_sub_modules_import_only_the_ones_below_them() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/pipeline");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut violations = Vec::new();
+    for file in &files {
+        let rel = file.strip_prefix(&src).unwrap();
+        let parts: Vec<&str> = rel.iter().map(|p| p.to_str().unwrap()).collect();
+        let module = parts[0].trim_end_matches(".rs");
+        if module == "mod" {
+            continue;
+        }
+        let own = PIPELINE_LAYERS
+            .iter()
+            .position(|l| *l == module)
+            .unwrap_or_else(|| panic!("pipeline module `{module}` is not in PIPELINE_LAYERS"));
+        // The path that names `crate::pipeline` from this file.
+        let to_pipeline = match parts.as_slice() {
+            [_] | [_, "mod.rs"] => "super::",
+            _ => "super::super::",
+        };
+        let code = production_code(&std::fs::read_to_string(file).unwrap());
+        let used = names_after(&code, "crate::pipeline::")
+            .into_iter()
+            .chain(names_after(&code, to_pipeline));
+        for name in used {
+            if let Some(layer) = PIPELINE_LAYERS.iter().position(|l| *l == name) {
+                if layer > own {
+                    violations.push(format!("{}: {module} imports {name}", file.display()));
+                }
+            }
+        }
+    }
+    assert!(violations.is_empty(), "{}", violations.join("\n"));
+}
+
+#[test]
+fn every_pipeline_module_is_in_a_layer_in_order() {
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/pipeline/mod.rs"))
+            .unwrap();
+    let declared: Vec<&str> = text
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("pub mod "))
+        .map(|l| l.trim_end_matches(';'))
+        .collect();
+    assert_eq!(declared, PIPELINE_LAYERS);
+}
+
+#[test]
+fn the_pipeline_checker_resolves_super_paths() {
+    let code = "use super::{cell::Cell, runners};\nuse super::super::run::x;\nfn f() { crate::pipeline::spec::g(); }";
+    let names: Vec<String> = names_after(code, "super::")
+        .into_iter()
+        .chain(names_after(code, "crate::pipeline::"))
+        .collect();
+    assert_eq!(names, ["cell", "runners", "spec"]);
+    assert_eq!(
+        names_after(code, "super::super::"),
+        ["run".to_string()].into_iter().collect()
+    );
+}

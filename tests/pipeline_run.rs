@@ -110,19 +110,22 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
     );
 
     // Doctor the state files into each situation plan must recognise.
-    let rewrite = |s: &str, f: &dyn Fn(&mut CellState)| {
-        let cell = flat_out_cell(&results, s, 1);
-        let mut state = CellState::read(&cell).unwrap().unwrap();
+    let switching =
+        results.join("experiment=basic/algo=switching:600/variant=none/section=up-1/seed=1");
+    let rewrite_at = |cell: &Path, f: &dyn Fn(&mut CellState)| {
+        let mut state = CellState::read(cell).unwrap().unwrap();
         f(&mut state);
-        state.write(&cell).unwrap();
+        state.write(cell).unwrap();
     };
+    let rewrite =
+        |s: &str, f: &dyn Fn(&mut CellState)| rewrite_at(&flat_out_cell(&results, s, 1), f);
     rewrite("up-1", &|st| {
         st.version = "0.0.0".into();
         st.key = cell_key(&st.config, "0.0.0", st.results_model);
     });
     // Results of an older results model are stale even where config and version agree.
     let older = RESULTS_MODEL_VERSION - 1;
-    rewrite("down-1", &|st| {
+    rewrite_at(&switching, &|st| {
         st.results_model = older;
         st.key = cell_key(&st.config, &st.version, older);
     });
@@ -149,7 +152,10 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
         "{lines:?}"
     );
     assert!(
-        shown(&lines, "down-1").starts_with("run   stale: results model changed"),
+        lines
+            .iter()
+            .any(|l| l.starts_with("run   stale: results model changed")
+                && l.contains("algo=switching:600/variant=none/section=up-1/")),
         "{lines:?}"
     );
     let lines = plan_lines(&pipeline, &results, &["--rerun-failed"]);
@@ -166,8 +172,8 @@ fn a_second_run_skips_done_cells_and_plan_says_why() {
         "{summary}"
     );
     // The stale cell was rerun by this model: its state and every table say so.
-    let stale = flat_out_cell(&results, "down-1", 1);
-    let state = CellState::read(&stale).unwrap().unwrap();
+    let stale = &switching;
+    let state = CellState::read(stale).unwrap().unwrap();
     assert_eq!(state.results_model, RESULTS_MODEL_VERSION);
     assert_eq!(state.status, Status::Done);
     for table in ["episodes", "steps", "timings"] {

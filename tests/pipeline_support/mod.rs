@@ -122,10 +122,13 @@ pub fn metadata(path: &Path) -> BTreeMap<String, String> {
         .unwrap_or_default()
 }
 
-/// Columns that hold measured wall time, which no two runs share.
-/// The timings table's wall-clock columns (its phase counts must agree between runs).
-const WALL_TIME_COLUMNS: [&str; 10] = [
+/// Columns that hold measured wall time, which no two runs share: the timings table's
+/// wall-clock columns (its phase counts must agree between runs) and the steps table's per-step
+/// times.
+const WALL_TIME_COLUMNS: [&str; 12] = [
     "wall_time_s",
+    "get_action_s",
+    "transition_s",
     "steps_per_s",
     "policy_s",
     "shield_s",
