@@ -23,14 +23,14 @@ use crate::sim::line::{Direction, Line};
 /// `[transfer]`: where the deployed actors were trained.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub(super) struct RawTransfer {
+pub(super) struct TransferSettings {
     sources: Vec<String>,
 }
 
 /// `[robustness]`: the disturbance grid (default 0.1, 0.2, ..., 0.5 for both).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub(super) struct RawRobustness {
+pub(super) struct RobustnessSettings {
     epsilon_r: Option<Vec<f64>>,
     delta_r: Option<Vec<f64>>,
 }
@@ -39,10 +39,10 @@ pub(super) struct RawRobustness {
 const PAPER_DISTURBANCE: [f64; 5] = [0.1, 0.2, 0.3, 0.4, 0.5];
 
 /// What the experiment-specific keys of a pipeline file say, before validation.
-pub(super) struct RawKinds<'a> {
+pub(super) struct KindSettings<'a> {
     pub experiment: Experiment,
-    pub transfer: Option<&'a RawTransfer>,
-    pub robustness: Option<&'a RawRobustness>,
+    pub transfer: Option<&'a TransferSettings>,
+    pub robustness: Option<&'a RobustnessSettings>,
     pub learners: Option<&'a [String]>,
 }
 
@@ -95,7 +95,7 @@ impl Expansion {
 /// Validates the experiment-specific keys against the grid. `err(key, problem)` builds the
 /// error that names the pipeline file.
 pub(super) fn validate(
-    raw: &RawKinds,
+    raw: &KindSettings,
     line: &Line,
     sections: &[String],
     algos: &[Algo],
@@ -149,7 +149,7 @@ pub(super) fn validate(
 }
 
 fn transfer(
-    raw: Option<&RawTransfer>,
+    raw: Option<&TransferSettings>,
     line: &Line,
     targets: &[String],
     err: &dyn Fn(String, String) -> PipelineError,
@@ -205,7 +205,7 @@ fn transfer(
 }
 
 fn robustness(
-    raw: Option<&RawRobustness>,
+    raw: Option<&RobustnessSettings>,
     err: &dyn Fn(String, String) -> PipelineError,
 ) -> Result<Expansion, PipelineError> {
     let list = |key: &str,

@@ -580,7 +580,7 @@ impl SsaSettings {
     }
 }
 
-/// Every hyperparameter section of a pipeline, as written (the raw structs).
+/// Every hyperparameter section of a pipeline, as written.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HyperSettings {

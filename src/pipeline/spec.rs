@@ -1,4 +1,4 @@
-//! The pipeline file: raw serde structs (`deny_unknown_fields`) validated into a [`Plan`] of
+//! The pipeline file: serde settings structs (`deny_unknown_fields`) validated into a [`Plan`] of
 //! cells. A cell is one (experiment, algorithm, variant, section, seed) with its budgets and the
 //! resolved environment settings. Every rejection names the file, the key and the problem.
 //!
@@ -52,7 +52,7 @@ use sha2::{Digest, Sha256};
 
 use super::cell::{Cell, CellConfig};
 use super::error::PipelineError;
-use super::experiments::{self, RawKinds, RawRobustness, RawTransfer};
+use super::experiments::{self, KindSettings, RobustnessSettings, TransferSettings};
 use super::sections::{
     DdpgSettings, HyperSettings, SacSettings, ShieldSettings, SsaSettings, TrainingSettings,
 };
@@ -63,14 +63,14 @@ use crate::sim::line::Line;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawPipeline {
+struct PipelineSettings {
     name: Option<String>,
     #[allow(dead_code)] // free text for readers of the file
     description: Option<String>,
     experiment: String,
     line: String,
-    grid: RawGrid,
-    budget: RawBudget,
+    grid: GridSettings,
+    budget: BudgetSettings,
     #[serde(default)]
     env: EnvConfig,
     #[serde(default)]
@@ -84,14 +84,14 @@ struct RawPipeline {
     #[serde(default)]
     ssa: SsaSettings,
     /// `experiment = "transfer"`: the source sections ([`super::experiments`]).
-    transfer: Option<RawTransfer>,
+    transfer: Option<TransferSettings>,
     /// `experiment = "robustness"`: the disturbance grid.
-    robustness: Option<RawRobustness>,
+    robustness: Option<RobustnessSettings>,
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawGrid {
+struct GridSettings {
     sections: Vec<String>,
     algos: Vec<String>,
     variants: Option<Vec<String>>,
@@ -105,16 +105,16 @@ struct RawGrid {
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawBudget {
+struct BudgetSettings {
     episodes: Option<i64>,
     execution_episodes: i64,
     #[serde(default)]
-    per_algo: BTreeMap<String, RawAlgoBudget>,
+    per_algo: BTreeMap<String, AlgoBudgetSettings>,
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawAlgoBudget {
+struct AlgoBudgetSettings {
     episodes: Option<i64>,
     execution_episodes: Option<i64>,
 }
@@ -140,7 +140,7 @@ impl Plan {
 
     /// Parses and validates pipeline text; `file` names it in errors and anchors the line path.
     pub fn parse(text: &str, file: &Path) -> Result<Plan, PipelineError> {
-        let raw: RawPipeline = toml::from_str(text).map_err(|e| PipelineError::Parse {
+        let raw: PipelineSettings = toml::from_str(text).map_err(|e| PipelineError::Parse {
             file: file.to_path_buf(),
             message: e.to_string().trim_end().to_string(),
         })?;
@@ -153,7 +153,7 @@ struct Validator<'a> {
 }
 
 /// Budgets after the per-algorithm overrides.
-struct Budget {
+struct BudgetConfig {
     training: u32,
     execution: u32,
 }
@@ -167,7 +167,7 @@ impl Validator<'_> {
         }
     }
 
-    fn plan(&self, raw: RawPipeline) -> Result<Plan, PipelineError> {
+    fn plan(&self, raw: PipelineSettings) -> Result<Plan, PipelineError> {
         let name = self.name(raw.name.as_deref())?;
         let experiment = Experiment::parse(&raw.experiment).ok_or_else(|| {
             self.err(
@@ -199,7 +199,7 @@ impl Validator<'_> {
             })?;
         }
         let hyper = self.hyper(&raw, &line, &sections, &algos, &variants)?;
-        let kinds = RawKinds {
+        let kinds = KindSettings {
             experiment,
             transfer: raw.transfer.as_ref(),
             robustness: raw.robustness.as_ref(),
@@ -260,7 +260,7 @@ impl Validator<'_> {
     /// The hyperparameter overrides and sweeps ([`HyperPlan`]).
     fn hyper(
         &self,
-        raw: &RawPipeline,
+        raw: &PipelineSettings,
         line: &Line,
         sections: &[String],
         algos: &[Algo],
@@ -444,7 +444,11 @@ impl Validator<'_> {
         u32::try_from(value).map_err(|_| self.err(key, format!("{value} is too large")))
     }
 
-    fn budgets(&self, raw: &RawBudget, algos: &[Algo]) -> Result<Vec<Budget>, PipelineError> {
+    fn budgets(
+        &self,
+        raw: &BudgetSettings,
+        algos: &[Algo],
+    ) -> Result<Vec<BudgetConfig>, PipelineError> {
         let execution = self.count("budget.execution_episodes", raw.execution_episodes, 1)?;
         let training = raw
             .episodes
@@ -489,7 +493,7 @@ impl Validator<'_> {
                 } else {
                     0
                 };
-                Ok(Budget {
+                Ok(BudgetConfig {
                     training,
                     execution,
                 })

@@ -35,7 +35,7 @@ pub const SWEEPABLE: [&str; 6] = ["env", "shield", "ddpg", "sac", "training", "s
 
 /// Everything a sweep may change: the environment and the hyperparameter sections.
 #[derive(Debug, Clone, PartialEq)]
-struct Settings {
+struct SweepSettings {
     env: EnvConfig,
     hyper: HyperSettings,
 }
@@ -46,8 +46,8 @@ enum SetError {
     Invalid(String),
 }
 
-impl Settings {
-    /// Sets the dotted `key` to `value` (checked by the section's raw struct).
+impl SweepSettings {
+    /// Sets the dotted `key` to `value` (checked by the section's settings struct).
     fn set(&mut self, key: &str, value: &toml::Value) -> Result<(), SetError> {
         let mut parts = key.split('.');
         let section = parts.next().unwrap_or_default();
@@ -90,7 +90,7 @@ impl Settings {
     }
 }
 
-/// Sets `path` in `target` through its TOML form, so the raw struct checks names and types.
+/// Sets `path` in `target` through its TOML form, so the settings struct checks names and types.
 fn set_in<T: Serialize + DeserializeOwned>(
     target: &mut T,
     path: &[&str],
@@ -137,7 +137,7 @@ struct Sweep {
 /// The validated hyperparameters of a plan: the base settings and the sweeps over them.
 #[derive(Debug, Clone)]
 pub(crate) struct HyperPlan {
-    base: Settings,
+    base: SweepSettings,
     sweeps: Vec<Sweep>,
 }
 
@@ -166,7 +166,7 @@ impl HyperPlan {
             problem,
         };
         let at = |p: Problem| err(p.key, p.problem);
-        let base = Settings {
+        let base = SweepSettings {
             env: env.clone(),
             hyper: hyper.clone(),
         };
@@ -292,7 +292,7 @@ impl HyperPlan {
         out
     }
 
-    fn settings(&self, choice: &[Option<usize>]) -> Settings {
+    fn settings(&self, choice: &[Option<usize>]) -> SweepSettings {
         let mut s = self.base.clone();
         for (sweep, c) in self.sweeps.iter().zip(choice) {
             if let Some(i) = *c {
