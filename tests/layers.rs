@@ -1,14 +1,15 @@
 //! The import direction of the library, checked on its source: the modules of `src/lib.rs` form
-//! layers (the paper's Fig. 2 from the track up), and a module may name only the layers below
-//! it. The simulator, the lowest layer, may not name learning, shield, pipeline or file-writing
-//! code at all. Test modules (`#[cfg(test)]` to the end of a file) are exempt: a unit test may
-//! build its inputs with anything.
+//! layers (the paper's `fig:framework` from the track up), and a module may name only the layers
+//! below it. The simulator, the lowest layer, may not name learning, shield, pipeline or
+//! file-writing code at all. Test modules (`#[cfg(test)]` to the end of a file) are exempt: a unit
+//! test may build its inputs with anything.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 /// Lowest layer first; a module may import only modules before it.
 const LAYERS: &[&str] = &[
+    "toml_path",
     "sim",
     "fixtures",
     "nn",
@@ -125,7 +126,7 @@ fn the_simulator_knows_nothing_of_learning_shields_pipelines_or_writing_files() 
     for file in files.iter().filter(|f| f.starts_with(src.join("sim"))) {
         let code = production_code(&std::fs::read_to_string(file).unwrap());
         for used in crate_modules(&code) {
-            if used != "sim" {
+            if used != "sim" && used != "toml_path" {
                 violations.push(format!("{}: names crate::{used}", file.display()));
             }
         }

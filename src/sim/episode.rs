@@ -31,8 +31,8 @@ pub struct EpisodeSummary {
     pub stop_short_m: f64,
     pub truncated: bool,
     /// The reward's cost terms summed over the episode: `return = -(reward_energy +
-    /// reward_time_steps + reward_time_terminal + reward_comfort)` (eqs. 13-16: E_t, the
-    /// mid-step and the terminal D^T_t, C_t).
+    /// reward_time_steps + reward_time_terminal + reward_comfort)` (`eq:energy`, `eq:time`,
+    /// `eq:comfort`, `eq:reward`: E_t, the mid-step and the terminal D^T_t, C_t).
     pub reward_energy: f64,
     pub reward_time_steps: f64,
     pub reward_time_terminal: f64,
