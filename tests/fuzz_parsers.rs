@@ -15,8 +15,8 @@ use std::path::{Path, PathBuf};
 use proptest::prelude::*;
 use proptest::sample::Index;
 use proptest::test_runner::TestRunner;
-use ssa_drl::sim::line::Line;
 use ssa_drl::pipeline::Plan;
+use ssa_drl::sim::line::Line;
 use toml::{Table, Value};
 
 const SHIPPED_LINE: &str = include_str!("../pipelines/lines/chengdu-line17.toml");

@@ -496,7 +496,7 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         (
             "[ddpg]\nnoise = \"pink\"",
             "ddpg.noise",
-            "unknown value `pink`",
+            "unknown variant `pink`, expected `ou` or `gaussian`",
         ),
         ("[ddpg]\nou_dt = 0.0", "ddpg.ou_dt", "must be positive"),
         (
@@ -535,7 +535,7 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         (
             "[ssa]\ntree_depth = \"deep\"",
             "ssa.tree_depth",
-            "next-update, fixed",
+            "unknown variant `deep`, expected `next-update` or `fixed`",
         ),
         (
             "[ssa]\ntree_depth = \"fixed\"\ntree_levels = 40",
@@ -566,7 +566,7 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         (
             "[ssa]\ndeploy_rule = \"always\"",
             "ssa.deploy_rule",
-            "beats-actor, epsilon-hat",
+            "unknown variant `always`, expected `beats-actor` or `epsilon-hat`",
         ),
         (
             "[shield]\naction_levels = 1",
@@ -576,7 +576,7 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         (
             "[shield]\nreplacement = \"nearest\"",
             "shield.replacement",
-            "closest, witness",
+            "unknown variant `nearest`, expected `closest` or `witness`",
         ),
     ];
     for (extra, key, problem) in cases {

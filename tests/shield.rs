@@ -6,14 +6,14 @@ use std::sync::OnceLock;
 
 use proptest::prelude::*;
 use ssa_drl::fixtures::action_stream;
-use ssa_drl::sim::env::{EnvConfig, TrainEnv};
-use ssa_drl::sim::line::Line;
 use ssa_drl::shield::audit::{
     audit_section, Adversary, AuditConfig, Auditor, SectionAudit, Source,
 };
 use ssa_drl::shield::game::GridGame;
 use ssa_drl::shield::ltl::{holds_on_prefix, Labels, Spec, N_LETTERS};
 use ssa_drl::shield::{Monitor, MonitorState, Shield, ShieldConfig};
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
+use ssa_drl::sim::line::Line;
 
 /// The shipped line and the default shield of each of its sections, built once.
 fn shields() -> &'static (Line, Vec<Shield>) {

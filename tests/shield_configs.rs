@@ -13,12 +13,12 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use proptest::prelude::*;
-use ssa_drl::sim::env::{EnvConfig, EnvState, TrainEnv};
-use ssa_drl::sim::line::{Line, Section};
 use ssa_drl::shield::audit::{
     independent_labels, limit_excess_mps, Adversary, Auditor, SectionAudit, Source,
 };
 use ssa_drl::shield::{MonitorState, Replacement, Shield, ShieldConfig, ShieldState, DEFAULT_SPEC};
+use ssa_drl::sim::env::{EnvConfig, EnvState, TrainEnv};
+use ssa_drl::sim::line::{Line, Section};
 
 const DX_M: [Option<f64>; 3] = [None, Some(10.0), Some(100.0)];
 const LEVELS: [u32; 3] = [5, 21, 41];

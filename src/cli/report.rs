@@ -8,10 +8,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use rayon::prelude::*;
-use ssa_drl::sim::env::EnvConfig;
-use ssa_drl::sim::line::Line;
 use ssa_drl::baselines::optimal::{solve, OptimalConfig, TimeLimit};
 use ssa_drl::pipeline::cell::CellState;
+use ssa_drl::sim::env::EnvConfig;
+use ssa_drl::sim::line::Line;
 use ssa_drl::sim::reference::schedule_check;
 use ssa_drl_report::{OptimumAt, OptimumTarget, OptimumValue, Options, Results, SectionRef};
 

@@ -5,9 +5,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use rayon::prelude::*;
-use ssa_drl::sim::env::{EnvConfig, TrainEnv};
 use ssa_drl::shield::audit::{grid_game_outside, Auditor, SectionAudit, Source};
 use ssa_drl::shield::{Shield, ShieldConfig};
+use ssa_drl::sim::env::{EnvConfig, TrainEnv};
 
 use super::LineArg;
 

@@ -100,20 +100,6 @@ fn layers(key: &str, sizes: &[i64]) -> Checked<Vec<usize>> {
         .collect()
 }
 
-fn one_of<T: Copy>(key: &str, text: &str, known: &[(&str, T)]) -> Checked<T> {
-    known
-        .iter()
-        .find(|(name, _)| *name == text)
-        .map(|(_, v)| *v)
-        .ok_or_else(|| {
-            let names: Vec<&str> = known.iter().map(|(n, _)| *n).collect();
-            problem(
-                key,
-                format!("unknown value `{text}` (known: {})", names.join(", ")),
-            )
-        })
-}
-
 /// `[shield]`: the safety specification and how `lambda_S` replaces an unsafe action.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -123,13 +109,8 @@ pub struct ShieldSettings {
     /// Levels of the action grid over [-1, 1] `A'` is drawn from (2..=1001).
     pub action_levels: i64,
     /// `closest` or `witness`.
-    pub replacement: String,
+    pub replacement: Replacement,
 }
-
-const REPLACEMENTS: [(&str, Replacement); 2] = [
-    ("closest", Replacement::Closest),
-    ("witness", Replacement::Witness),
-];
 
 impl Default for ShieldSettings {
     fn default() -> Self {
@@ -137,17 +118,9 @@ impl Default for ShieldSettings {
         ShieldSettings {
             spec: d.spec,
             action_levels: i64::from(d.action_levels),
-            replacement: name_of(&REPLACEMENTS, d.replacement),
+            replacement: d.replacement,
         }
     }
-}
-
-fn name_of<T: PartialEq>(known: &[(&str, T)], value: T) -> String {
-    known
-        .iter()
-        .find(|(_, v)| *v == value)
-        .map(|(n, _)| n.to_string())
-        .expect("every value is named")
 }
 
 impl ShieldSettings {
@@ -160,13 +133,12 @@ impl ShieldSettings {
                 format!("{levels} must lie in 2..=1001"),
             ));
         }
-        let replacement = one_of("shield.replacement", &self.replacement, &REPLACEMENTS)?;
         let spec = Spec::parse(&self.spec).map_err(|e| problem("shield.spec", e.to_string()))?;
         Monitor::compile(&spec).map_err(|e| problem("shield.spec", e.to_string()))?;
         Ok(ShieldConfig {
             spec: self.spec.clone(),
             action_levels: levels,
-            replacement,
+            replacement: self.replacement,
         })
     }
 }
@@ -183,7 +155,7 @@ pub struct DdpgSettings {
     pub gamma: f64,
     pub tau: f64,
     /// `ou` (Ornstein-Uhlenbeck, `eq:OUnoise`) or `gaussian` (`eq:Ganoise`).
-    pub noise: String,
+    pub noise: Noise,
     pub ou_theta: f64,
     pub ou_sigma: f64,
     pub ou_mu: f64,
@@ -192,7 +164,14 @@ pub struct DdpgSettings {
     pub gaussian_lambda: f64,
 }
 
-const NOISES: [(&str, bool); 2] = [("ou", true), ("gaussian", false)];
+/// DDPG's exploration noise process (its parameters are the section's `ou_*` and
+/// `gaussian_lambda` keys).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Noise {
+    Ou,
+    Gaussian,
+}
 
 impl Default for DdpgSettings {
     fn default() -> Self {
@@ -204,8 +183,8 @@ impl Default for DdpgSettings {
                 sigma,
                 mu,
                 dt,
-            } => ("ou", (theta, sigma, mu, dt), 0.1),
-            NoiseConfig::Gaussian { lambda } => ("gaussian", (0.15, 0.2, 0.0, 1.0), lambda),
+            } => (Noise::Ou, (theta, sigma, mu, dt), 0.1),
+            NoiseConfig::Gaussian { lambda } => (Noise::Gaussian, (0.15, 0.2, 0.0, 1.0), lambda),
         };
         DdpgSettings {
             hidden: d.hidden.iter().map(|&n| n as i64).collect(),
@@ -213,7 +192,7 @@ impl Default for DdpgSettings {
             critic_lr: widen(d.critic_lr),
             gamma: widen(d.gamma),
             tau: widen(d.tau),
-            noise: noise.to_string(),
+            noise,
             ou_theta: widen(theta),
             ou_sigma: widen(sigma),
             ou_mu: widen(mu),
@@ -225,8 +204,7 @@ impl Default for DdpgSettings {
 
 impl DdpgSettings {
     fn resolve(&self, training: &TrainingSectionConfig) -> Checked<DdpgConfig> {
-        let ou = one_of("ddpg.noise", &self.noise, &NOISES)?;
-        let noise = if ou {
+        let noise = if self.noise == Noise::Ou {
             if !self.ou_mu.is_finite() {
                 return Err(problem(
                     "ddpg.ou_mu",
@@ -446,7 +424,7 @@ pub struct SsaSettings {
     /// Weight of the children's mean return in `eq:treereturn`.
     pub tree_discount: f64,
     /// `next-update` (leaves at the next policy update, with `training.t_up`) or `fixed`.
-    pub tree_depth: String,
+    pub tree_depth: TreeDepth,
     /// Expansion levels below each root with `tree_depth = "fixed"`.
     pub tree_levels: i64,
     /// mu-hat's hidden layers.
@@ -463,7 +441,7 @@ pub struct SsaSettings {
     /// What mu-hat's imitation error on each kept trajectory must be below to deploy it:
     /// `beats-actor` (the actor's deterministic action's error there; the default) or
     /// `epsilon-hat` (see `crate::ssa::additional_actor`).
-    pub deploy_rule: String,
+    pub deploy_rule: DeployRule,
     /// Trajectories D-hat must hold before mu-hat can be deployed.
     pub deploy_min_trajectories: i64,
     /// Gradient steps of mu-hat on each sampled B-hat (Algorithm 2's "many updates").
@@ -472,12 +450,14 @@ pub struct SsaSettings {
     pub store_rejected: bool,
 }
 
-const DEPTHS: [(&str, bool); 2] = [("next-update", true), ("fixed", false)];
-
-const DEPLOY_RULES: [(&str, DeployRule); 2] = [
-    ("beats-actor", DeployRule::BeatsActor),
-    ("epsilon-hat", DeployRule::EpsilonHat),
-];
+/// How deep the searching tree expands ([`DepthRule`] without its numbers, which are
+/// `training.t_up` and `ssa.tree_levels`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TreeDepth {
+    NextUpdate,
+    Fixed,
+}
 
 impl Default for SsaSettings {
     fn default() -> Self {
@@ -485,20 +465,22 @@ impl Default for SsaSettings {
         let search = SearchSettings::default();
         let im = ImitationSettings::default();
         let (depth, levels) = match search.depth {
-            DepthRule::NextUpdate { t_up } => ("next-update", t_up.saturating_sub(1) as i64),
-            DepthRule::Fixed { levels } => ("fixed", i64::from(levels)),
+            DepthRule::NextUpdate { t_up } => {
+                (TreeDepth::NextUpdate, t_up.saturating_sub(1) as i64)
+            }
+            DepthRule::Fixed { levels } => (TreeDepth::Fixed, i64::from(levels)),
         };
         SsaSettings {
             tree_width: i64::from(search.width),
             tree_discount: search.discount,
-            tree_depth: depth.to_string(),
+            tree_depth: depth,
             tree_levels: levels,
             actor_hidden: s.imitation_hidden.iter().map(|&n| n as i64).collect(),
             actor_lr_factor: widen(im.lr_factor),
             best_trajectories: i64::from(im.capacity),
             bc_batch_trajectories: i64::from(im.batch_trajectories),
             epsilon_hat: im.epsilon_hat,
-            deploy_rule: im.deploy_rule.as_str().to_string(),
+            deploy_rule: im.deploy_rule,
             deploy_min_trajectories: i64::from(im.deploy_min_trajectories),
             bc_updates: i64::from(im.updates),
             store_rejected: s.store_rejected,
@@ -517,7 +499,7 @@ struct SsaSectionConfig {
 
 impl SsaSettings {
     fn resolve(&self, training: &TrainingSectionConfig) -> Checked<SsaSectionConfig> {
-        let next_update = one_of("ssa.tree_depth", &self.tree_depth, &DEPTHS)?;
+        let next_update = self.tree_depth == TreeDepth::NextUpdate;
         let depth = if next_update {
             DepthRule::NextUpdate {
                 t_up: training.t_up,
@@ -551,7 +533,7 @@ impl SsaSettings {
             batch_trajectories: count("ssa.bc_batch_trajectories", self.bc_batch_trajectories, 1)?,
             lr_factor: positive("ssa.actor_lr_factor", self.actor_lr_factor)? as f32,
             epsilon_hat: positive("ssa.epsilon_hat", self.epsilon_hat)?,
-            deploy_rule: one_of("ssa.deploy_rule", &self.deploy_rule, &DEPLOY_RULES)?,
+            deploy_rule: self.deploy_rule,
             deploy_min_trajectories: count(
                 "ssa.deploy_min_trajectories",
                 self.deploy_min_trajectories,

@@ -123,7 +123,13 @@ impl Source {
                 let brake = 12 + ((r[0] + 1.0) * 6.0) as usize; // 12..=24 steps
                 let drive = 1 + ((r[1] + 1.0) * 2.0) as usize; // 1..=5 steps
                 (0..n)
-                    .map(|i| if i % (brake + drive) < drive { 1.0 } else { -1.0 })
+                    .map(|i| {
+                        if i % (brake + drive) < drive {
+                            1.0
+                        } else {
+                            -1.0
+                        }
+                    })
                     .collect()
             }
             Source::Fuzzed => fuzz(n, seed, grid),
@@ -604,4 +610,3 @@ mod tests {
         assert!(limit_excess_mps(&s, 1460.0, 3.0, 1465.0, 0.0) <= 0.0);
     }
 }
-

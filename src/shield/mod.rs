@@ -25,7 +25,7 @@ pub mod monitor;
 
 use std::fmt;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::sim::env::{EnvError, EnvState, Mode, SpeedBand, Step, TrainEnv};
 
@@ -39,7 +39,7 @@ const FLOOR_TOLERANCE_MPS: f64 = 1e-9;
 
 /// How `lambda_S` picks the replacement `a'` from `A'` (Shield-DRL; SSA-DRL's searching tree
 /// chooses on its own from [`Shield::safe_actions`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Replacement {
     /// The safe action closest to the agent's (ties: the lower one).

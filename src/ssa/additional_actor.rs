@@ -47,7 +47,7 @@
 //! check's numbers are recorded per training episode so the margin can be read. The paper's
 //! absolute rule is [`DeployRule::EpsilonHat`].
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// An actor that maps a batch of observations to actions and can be trained by regression: what
 /// the additional policy mu-hat needs from a neural network.
@@ -142,7 +142,7 @@ impl Trajectory {
 pub const UPDATES: u32 = 1;
 
 /// What mu-hat's imitation error on a kept trajectory is compared with (see the module docs).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum DeployRule {
     /// Below the actor's deterministic action's error on the same trajectory: the threshold is
