@@ -30,7 +30,7 @@ use crate::shield::Shield;
 use crate::sim::env::TrainEnv;
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
 use crate::ssa::training::OBS_DIM;
-use crate::ssa::{EpisodeResult, SsaConfig};
+use crate::ssa::SsaConfig;
 
 /// SAC or DDPG in the cell's variant with the cell's hyperparameters ([`CellHyper`]; the
 /// paper's defaults unless the pipeline overrides them). The warm-up is
@@ -116,29 +116,31 @@ impl CellRunner for LearnedRunner {
             ..
         } = self.train(ctx, rng)?;
         let mut tables = CellTables::default();
-        for (phase, results) in [
-            (Phase::Training, &run.training),
-            (Phase::Execution, &run.execution),
+        for (phase, results, wall_time_s, phases) in [
+            (
+                Phase::Training,
+                &run.training,
+                run.training_wall_s,
+                run.training_phases,
+            ),
+            (
+                Phase::Execution,
+                &run.execution,
+                run.execution_wall_s,
+                run.execution_phases,
+            ),
         ] {
-            for r in results.iter() {
+            for r in results {
                 push_result(&mut tables, ctx.env, phase, r);
             }
+            tables.timings.push(TimingRow {
+                phase: phase.as_str(),
+                episodes: results.len() as u32,
+                steps: results.iter().map(|r| u64::from(r.summary.steps)).sum(),
+                wall_time_s,
+                phases: Some(phases),
+            });
         }
-        let steps = |rs: &[EpisodeResult]| rs.iter().map(|r| u64::from(r.summary.steps)).sum();
-        tables.timings.push(TimingRow {
-            phase: Phase::Training.as_str(),
-            episodes: run.training.len() as u32,
-            steps: steps(&run.training),
-            wall_time_s: run.training_wall_s,
-            phases: Some(run.training_phases),
-        });
-        tables.timings.push(TimingRow {
-            phase: Phase::Execution.as_str(),
-            episodes: run.execution.len() as u32,
-            steps: steps(&run.execution),
-            wall_time_s: run.execution_wall_s,
-            phases: Some(run.execution_phases),
-        });
         if variant.protects() {
             add_supervision(&mut tables, &shield);
         }
