@@ -512,7 +512,7 @@ fn tch_nn_measurements(device: tch::Device, label: &str) -> Vec<Measurement> {
 }
 
 /// Topic `optimal`: one DP solve (transition table + bisection) of a section at its scheduled
-/// time, per rules, in milliseconds.
+/// time, per rule set, in milliseconds.
 fn optimal_topic() -> Vec<Measurement> {
     use crate::baselines::optimal::{solve, OptimalConfig, Rules};
     let line = Line::shipped();
