@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use super::vocabulary::{protected, Algo, Variant};
 use crate::agents::{DdpgConfig, NoiseConfig, SacConfig, Temperature};
 use crate::nn::Backend;
-use crate::shield::{Monitor, Replacement, ShieldConfig, Spec};
+use crate::shield::{Monitor, ShieldConfig, Spec};
 use crate::ssa::additional_actor::{DeployRule, ImitationConfig, ImitationSettings};
 use crate::ssa::searching_tree::{DepthRule, SearchConfig, SearchSettings};
 use crate::ssa::training::TrainingConfig;
@@ -100,47 +100,22 @@ fn layers(key: &str, sizes: &[i64]) -> Checked<Vec<usize>> {
         .collect()
 }
 
-/// `[shield]`: the safety specification and how `lambda_S` replaces an unsafe action.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ShieldSettings {
-    /// LTL text over the environment's propositions, in the safety fragment.
-    pub spec: String,
-    /// Levels of the action grid over [-1, 1] `A'` is drawn from (2..=1001).
-    pub action_levels: i64,
-    /// `closest` or `witness`.
-    pub replacement: Replacement,
-}
-
-impl Default for ShieldSettings {
-    fn default() -> Self {
-        let d = ShieldConfig::default();
-        ShieldSettings {
-            spec: d.spec,
-            action_levels: i64::from(d.action_levels),
-            replacement: d.replacement,
-        }
+/// `[shield]` is the library's own [`ShieldConfig`] (the safety specification, the action grid
+/// and how `lambda_S` replaces an unsafe action); this compiles its spec (parse, safety fragment,
+/// monitor) and checks the grid, so a bad one is rejected by key when the plan is built.
+fn check_shield(c: &ShieldConfig) -> Checked<ShieldConfig> {
+    if !(2..=1001).contains(&c.action_levels) {
+        let levels = c.action_levels;
+        let problem_text = if levels < 2 {
+            format!("{levels} must be at least 2")
+        } else {
+            format!("{levels} must lie in 2..=1001")
+        };
+        return Err(problem("shield.action_levels", problem_text));
     }
-}
-
-impl ShieldSettings {
-    /// Compiles the spec (parse, safety fragment, monitor) and checks the grid.
-    fn resolve(&self) -> Checked<ShieldConfig> {
-        let levels = count("shield.action_levels", self.action_levels, 2)?;
-        if levels > 1001 {
-            return Err(problem(
-                "shield.action_levels",
-                format!("{levels} must lie in 2..=1001"),
-            ));
-        }
-        let spec = Spec::parse(&self.spec).map_err(|e| problem("shield.spec", e.to_string()))?;
-        Monitor::compile(&spec).map_err(|e| problem("shield.spec", e.to_string()))?;
-        Ok(ShieldConfig {
-            spec: self.spec.clone(),
-            action_levels: levels,
-            replacement: self.replacement,
-        })
-    }
+    let spec = Spec::parse(&c.spec).map_err(|e| problem("shield.spec", e.to_string()))?;
+    Monitor::compile(&spec).map_err(|e| problem("shield.spec", e.to_string()))?;
+    Ok(c.clone())
 }
 
 /// `[ddpg]`: networks, learning rates, discount, soft update and exploration noise (`eq:OUnoise`,
@@ -566,7 +541,7 @@ impl SsaSettings {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HyperSettings {
-    pub shield: ShieldSettings,
+    pub shield: ShieldConfig,
     pub ddpg: DdpgSettings,
     pub sac: SacSettings,
     pub training: TrainingSettings,
@@ -583,7 +558,7 @@ impl HyperSettings {
     fn resolve(&self) -> Checked<Resolved> {
         let training = self.training.resolve()?;
         Ok(Resolved {
-            shield: self.shield.resolve()?,
+            shield: check_shield(&self.shield)?,
             ddpg: self.ddpg.resolve(&training)?,
             sac: self.sac.resolve(&training)?,
             ssa: self.ssa.resolve(&training)?,
@@ -636,7 +611,7 @@ impl Default for Resolved {
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct CellHyper {
     #[serde(skip_serializing_if = "Option::is_none")]
-    shield: Option<ShieldSettings>,
+    shield: Option<ShieldConfig>,
     #[serde(skip_serializing_if = "Option::is_none")]
     ddpg: Option<DdpgSettings>,
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -53,11 +53,10 @@ use sha2::{Digest, Sha256};
 use super::cell::{Cell, CellConfig};
 use super::error::PipelineError;
 use super::experiments::{self, KindSettings, RobustnessSettings, TransferSettings};
-use super::sections::{
-    DdpgSettings, HyperSettings, SacSettings, ShieldSettings, SsaSettings, TrainingSettings,
-};
+use super::sections::{DdpgSettings, HyperSettings, SacSettings, SsaSettings, TrainingSettings};
 use super::sweep::HyperPlan;
 use super::vocabulary::{hex, protected, Algo, Experiment, Variant};
+use crate::shield::ShieldConfig;
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Line;
 
@@ -74,7 +73,7 @@ struct PipelineSettings {
     #[serde(default)]
     env: EnvConfig,
     #[serde(default)]
-    shield: ShieldSettings,
+    shield: ShieldConfig,
     #[serde(default)]
     ddpg: DdpgSettings,
     #[serde(default)]

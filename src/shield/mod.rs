@@ -50,7 +50,7 @@ pub enum Replacement {
 }
 
 /// Shield settings as written in a pipeline (all optional).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ShieldConfig {
     /// The safety specification, LTL text ([`DEFAULT_SPEC`]).
