@@ -173,6 +173,8 @@ const PIPELINE_LAYERS: &[&str] = &[
     "experiments",
     "cell",
     "spec",
+    "cost",
+    "reproduce",
     "runners",
     "tables",
     "run",

@@ -8,7 +8,8 @@
 //! (`tests/layers.rs` checks it): [`error`], [`vocabulary`] (experiment kind, algorithm,
 //! variant, experiment parameters), [`sections`] (the hyperparameter sections), [`sweep`]
 //! (`[grid.sweep]`), [`experiments`] (the kinds' own keys), [`cell`], [`spec`] (the parser),
-//! [`runners`] (one per kind, one dispatch), [`tables`], [`run`].
+//! [`cost`] (what a plan still has to run, projected), [`reproduce`] (the paper's section IV as
+//! profiles of pipeline files), [`runners`] (one per kind, one dispatch), [`tables`], [`run`].
 //!
 //! Naming: `*Settings` is what a user writes (serde, every key optional, the paper's defaults);
 //! `*Config` is the validated value a component is built from.
@@ -23,6 +24,9 @@ pub mod experiments;
 
 pub mod cell;
 pub mod spec;
+
+pub mod cost;
+pub mod reproduce;
 
 pub mod runners;
 
