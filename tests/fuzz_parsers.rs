@@ -303,6 +303,8 @@ fn related(key: &str) -> &'static [&'static str] {
         "length_m" => &["speed_limit_kmh", "gradient_permille", "curve_radius_m"],
         // The id is `direction-paper_section`.
         "paper_section" | "direction" => &["id"],
+        // Dropping an algorithm can leave `grid.variants` naming one it no longer has.
+        "algos" => &["variants"],
         _ => &[],
     }
 }

@@ -496,7 +496,7 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         (
             "[ddpg]\nnoise = \"pink\"",
             "ddpg.noise",
-            "unknown value `pink`",
+            "unknown variant `pink`, expected `ou` or `gaussian`",
         ),
         ("[ddpg]\nou_dt = 0.0", "ddpg.ou_dt", "must be positive"),
         (
@@ -535,7 +535,7 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         (
             "[ssa]\ntree_depth = \"deep\"",
             "ssa.tree_depth",
-            "next-update, fixed",
+            "unknown variant `deep`, expected `next-update` or `fixed`",
         ),
         (
             "[ssa]\ntree_depth = \"fixed\"\ntree_levels = 40",
@@ -566,7 +566,7 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         (
             "[ssa]\ndeploy_rule = \"always\"",
             "ssa.deploy_rule",
-            "beats-actor, epsilon-hat",
+            "unknown variant `always`, expected `beats-actor` or `epsilon-hat`",
         ),
         (
             "[shield]\naction_levels = 1",
@@ -576,7 +576,7 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
         (
             "[shield]\nreplacement = \"nearest\"",
             "shield.replacement",
-            "closest, witness",
+            "unknown variant `nearest`, expected `closest` or `witness`",
         ),
     ];
     for (extra, key, problem) in cases {
@@ -624,7 +624,7 @@ fn overrides_reach_only_the_cells_that_read_them() {
     assert_eq!(plan.cells.len(), 2 * (2 * 3 + 1));
     for cell in &plan.cells {
         let toml = &cell.config_toml;
-        let (algo, variant) = (cell.config.algo.to_string(), cell.config.variant.as_str());
+        let (algo, variant) = (cell.config.algo.to_string(), cell.config.variant_name());
         assert_eq!(toml.contains("[hyper.sac]"), algo == "sac", "{toml}");
         assert_eq!(toml.contains("[hyper.ddpg]"), algo == "ddpg", "{toml}");
         assert_eq!(
@@ -647,7 +647,7 @@ fn overrides_reach_only_the_cells_that_read_them() {
 
 #[test]
 fn the_quick_pipelines_cells_only_gain_hyperparameter_sections() {
-    use ssa_drl::pipeline::hyper::CellHyper;
+    use ssa_drl::pipeline::sections::CellHyper;
     use ssa_drl::pipeline::CellConfig;
     let plan = Plan::load(Path::new("pipelines/quick.toml")).unwrap();
     for cell in &plan.cells {
@@ -786,7 +786,7 @@ fn sweeps_are_the_cartesian_product_with_the_grid() {
     let sac_ssa: Vec<_> = plan
         .cells
         .iter()
-        .filter(|c| c.config.algo.to_string() == "sac" && c.config.variant.as_str() == "ssa")
+        .filter(|c| c.config.algo.to_string() == "sac" && c.config.variant_name() == "ssa")
         .collect();
     assert_eq!(sac_ssa.len(), 2 * 2 * 2);
     assert!(sac_ssa

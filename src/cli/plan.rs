@@ -3,7 +3,7 @@
 //! before, done) and the projected cost of the cells to run (`ssa_drl::pipeline::cost`), and
 //! writes nothing. `--check` makes it fail unless every cell is done (what a cluster's aggregate
 //! job asks); `--write-costs FILE` writes the costs per step measured in the results folder (the
-//! calibration `pipelines/step-costs.toml` ships).
+//! calibration `pipelines/calibration/step-costs.toml` ships).
 
 use std::path::PathBuf;
 use std::process::ExitCode;

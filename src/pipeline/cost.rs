@@ -4,7 +4,7 @@
 //! always takes that section's `n_steps`), so the model's only estimate is the cost per step.
 //!
 //! Costs come from the results tree being projected where it holds finished cells of that kind,
-//! else from `pipelines/step-costs.toml` (compiled in; written by `ssa-drl plan --write-costs`
+//! else from `pipelines/calibration/step-costs.toml` (compiled in; written by `ssa-drl plan --write-costs`
 //! from a measured run, with the machine it was measured on).
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -17,12 +17,13 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde::{Deserialize, Serialize};
 
 use super::cell::{Cell, Decision, SUCCESS_FILE};
-use super::spec::{Algo, Experiment, Plan};
+use super::spec::Plan;
+use super::vocabulary::{Algo, Experiment};
 use super::PipelineError;
 use crate::sim::env::TrainEnv;
 
-/// The shipped calibration (`pipelines/step-costs.toml`).
-const SHIPPED: &str = include_str!("../../pipelines/step-costs.toml");
+/// The shipped calibration (`pipelines/calibration/step-costs.toml`).
+const SHIPPED: &str = include_str!("../../pipelines/calibration/step-costs.toml");
 
 /// Which kind of work a cost is for: `sac/ssa/training`, `optimal/none/execution`, ...
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -64,7 +65,7 @@ pub struct StepCost {
 impl StepCosts {
     /// The compiled-in calibration.
     pub fn shipped() -> StepCosts {
-        toml::from_str(SHIPPED).expect("pipelines/step-costs.toml is checked by a test")
+        toml::from_str(SHIPPED).expect("pipelines/calibration/step-costs.toml is checked by a test")
     }
 
     /// Sum of wall time over sum of steps, per kind, over every finished cell under `results`
@@ -257,7 +258,7 @@ pub fn project(
         for (phase, steps) in cell_steps(plan, cell, &mut sources)? {
             let key = CostKey::new(
                 &cell.config.algo.to_string(),
-                cell.config.variant.as_str(),
+                cell.config.variant_name(),
                 phase,
             );
             match costs.per_step(&key) {
