@@ -129,3 +129,67 @@ fn sigkill_inside_learned_cells_then_resume_equals_an_uninterrupted_run() {
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
+
+/// The transfer grid's sources as basic cells, with the same budgets and settings.
+const SOURCES: &str = "experiment = \"basic\"\n[grid]\nsections = [\"up-8\"]\n\
+    algos = [\"sac\", \"ddpg\"]\nvariants = [\"ssa\"]\nseeds = [1]";
+
+fn transfer_rows(results: &Path) -> Vec<(PathBuf, Vec<arrow_array::RecordBatch>)> {
+    deterministic_rows(results)
+        .into_iter()
+        .filter(|(f, _)| f.starts_with("experiment=transfer"))
+        .collect()
+}
+
+#[test]
+fn a_transfer_deploys_the_saved_source_model_and_refuses_a_broken_one() {
+    let dir = temp_dir("saved-models");
+    let transfer = learned_pipeline(&dir, "transfer", 3, TRANSFER);
+    let sources = learned_pipeline(&dir, "sources", 3, SOURCES);
+
+    // Alone, the transfer trains its sources and keeps them under _models/.
+    let alone = dir.join("alone");
+    run_pipeline_ok(&transfer, &alone, &["--jobs", "2"]);
+    let kept: Vec<_> = all_files(&alone.join("_models"));
+    assert_eq!(kept.len(), 2, "one model per algorithm: {kept:?}");
+
+    // After the basic cells, it deploys their models: nothing is trained again, same rows.
+    let after_basic = dir.join("after-basic");
+    run_pipeline_ok(&sources, &after_basic, &["--jobs", "2"]);
+    for algo in ["sac", "ddpg"] {
+        let model = after_basic.join(format!(
+            "experiment=basic/algo={algo}/variant=ssa/section=up-8/seed=1/model.safetensors"
+        ));
+        assert!(model.is_file(), "{}", model.display());
+    }
+    run_pipeline_ok(&transfer, &after_basic, &["--jobs", "2"]);
+    assert!(!after_basic.join("_models").exists());
+    assert_eq!(transfer_rows(&alone), transfer_rows(&after_basic));
+
+    // A rerun restores the kept models: still the same rows.
+    run_pipeline_ok(&transfer, &alone, &["--jobs", "2", "--force"]);
+    assert_eq!(transfer_rows(&alone), transfer_rows(&after_basic));
+
+    // A truncated model fails the cells that need it, naming the file, and is never used.
+    let broken = after_basic.join("experiment=basic/algo=sac/variant=ssa/section=up-8/seed=1");
+    let bytes = fs::read(broken.join("model.safetensors")).unwrap();
+    fs::write(broken.join("model.safetensors"), &bytes[..bytes.len() / 3]).unwrap();
+    let out = run_pipeline(&transfer, &after_basic, &["--jobs", "2", "--force"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("model.safetensors") && err.contains("algo=sac"),
+        "{err}"
+    );
+    // The DDPG cells' source is intact: they finish.
+    assert!(
+        !err.lines()
+            .any(|l| l.starts_with("failed:") && l.contains("algo=ddpg")),
+        "{err}"
+    );
+    // Restored, only the failed cells rerun.
+    fs::write(broken.join("model.safetensors"), &bytes).unwrap();
+    let summary = run_pipeline_ok(&transfer, &after_basic, &["--jobs", "2", "--rerun-failed"]);
+    assert!(summary.contains("2 ran, 2 already done"), "{summary}");
+    assert_eq!(transfer_rows(&alone), transfer_rows(&after_basic));
+}

@@ -21,6 +21,7 @@ use super::cell::{
 };
 use super::error::PipelineError;
 use super::runners::{runner_for, CellContext, CellTables, RunnerError};
+use super::saved_model::MODEL_FILE;
 use super::spec::Plan;
 use super::tables::{rfc3339_utc, write_tables, CellTimes, RunProvenance};
 use crate::results::{remove_temporaries, write_text_atomic};
@@ -151,7 +152,15 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<Vec<Outcome>, Pipeline
                 let outcome = if opts.stop.load(Ordering::Relaxed) {
                     Outcome::Interrupted
                 } else {
-                    run_cell(plan, cell, dir, &provenance, opts.stop, &progress)
+                    run_cell(
+                        plan,
+                        cell,
+                        dir,
+                        &opts.results,
+                        &provenance,
+                        opts.stop,
+                        &progress,
+                    )
                 };
                 progress.finished(dir, &opts.results, &outcome);
                 (i, outcome)
@@ -180,6 +189,7 @@ fn run_cell(
     plan: &Plan,
     cell: &Cell,
     dir: &Path,
+    results: &Path,
     provenance: &RunProvenance,
     stop: &AtomicBool,
     progress: &Progress,
@@ -200,7 +210,7 @@ fn run_cell(
         return Outcome::Failed(e.to_string());
     }
     let bar = progress.cell_bar(dir, plan, cell);
-    let computed = compute(plan, cell, stop, &|n| bar.set_position(n));
+    let computed = compute(plan, cell, results, stop, &|n| bar.set_position(n));
     bar.finish_and_clear();
     let finished = SystemTime::now();
     state.finished_at = Some(rfc3339_utc(finished));
@@ -215,6 +225,12 @@ fn run_cell(
     };
     let written = write_tables(dir, cell, &tables, provenance, &times)
         .map_err(PipelineError::from)
+        .and_then(|()| match &tables.model {
+            Some(m) => m
+                .write(&dir.join(MODEL_FILE))
+                .map_err(|e| PipelineError::Run(e.to_string())),
+            None => Ok(()),
+        })
         .and_then(|()| {
             state.status = Status::Done;
             state.write(dir)
@@ -262,6 +278,7 @@ fn record_failure(dir: &Path, mut state: CellState, error: String) -> Outcome {
 fn compute(
     plan: &Plan,
     cell: &Cell,
+    results: &Path,
     stop: &AtomicBool,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<CellTables, RunnerError> {
@@ -279,6 +296,7 @@ fn compute(
         vehicle: plan.line.vehicle(),
         env: &env,
         line: &plan.line,
+        results,
         stop,
         progress,
     };

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use rand_core::SeedableRng;
 
+use super::cell::{Cell, CODE_VERSION};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Mlp, MlpSpec};
 use crate::results::write_bytes_atomic;
@@ -19,6 +20,8 @@ use crate::results::write_bytes_atomic;
 pub const MODEL_FILE: &str = "model.safetensors";
 /// Where a source trained by a deploying cell is kept: `<results>/_models/<training key>.safetensors`.
 pub const MODELS_DIR: &str = "_models";
+/// How a model of another training is refused.
+const OTHER_TRAINING: &str = "trained by another configuration";
 /// The tensors of mu-hat (the agent's own tensors keep their names).
 const MU_HAT: &str = "mu_hat";
 
@@ -31,6 +34,44 @@ pub struct SavedModel {
     pub agent: TensorStore,
     /// mu-hat where the deployment check deployed it.
     pub mu_hat: Option<Mlp>,
+}
+
+/// A model a cell hands to the writer, with the training it came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainedModel {
+    pub model: SavedModel,
+    /// Key and canonical TOML of the cell of the training alone ([`training_cell`]).
+    pub training_key: String,
+    pub training_config: String,
+}
+
+impl TrainedModel {
+    pub fn new(model: SavedModel, training: &Cell) -> TrainedModel {
+        TrainedModel {
+            model,
+            training_key: training.key.clone(),
+            training_config: training.config_toml.clone(),
+        }
+    }
+
+    pub fn write(&self, path: &Path) -> Result<(), ModelError> {
+        self.model.write(
+            path,
+            Provenance {
+                training_key: &self.training_key,
+                training_config: &self.training_config,
+                version: CODE_VERSION,
+            },
+        )
+    }
+}
+
+/// The cell of `config`'s training alone: no execution episodes (they do not change the training).
+pub fn training_cell(config: &super::cell::CellConfig) -> Cell {
+    Cell::new(super::cell::CellConfig {
+        execution_episodes: 0,
+        ..config.clone()
+    })
 }
 
 /// Who wrote a model: provenance in the file's header.
@@ -82,6 +123,23 @@ impl SavedModel {
         write_bytes_atomic(path, &bytes).map_err(|e| bad(e.to_string()))
     }
 
+    /// The model at `path` if there is one for `training_key`: `None` where the file is absent
+    /// or holds another training (a basic cell of the same folder with other budgets); an
+    /// unreadable file is an error.
+    pub fn read_if_for(
+        path: &Path,
+        training_key: &str,
+        mu_hat_spec: &MlpSpec,
+    ) -> Result<Option<SavedModel>, ModelError> {
+        if !path.exists() {
+            return Ok(None);
+        }
+        match SavedModel::read(path, training_key, mu_hat_spec) {
+            Err(e) if e.problem.starts_with(OTHER_TRAINING) => Ok(None),
+            other => other.map(Some),
+        }
+    }
+
     /// Reads the model at `path` for `training_key`; mu-hat takes the shape `mu_hat_spec`.
     pub fn read(
         path: &Path,
@@ -98,8 +156,7 @@ impl SavedModel {
         let found = store.meta("ssa_drl.training_key").map_err(bad)?;
         if found != training_key {
             return Err(bad(format!(
-                "trained by another configuration (training key {found}, this cell needs \
-                 {training_key})"
+                "{OTHER_TRAINING} (training key {found}, this cell needs {training_key})"
             )));
         }
         let agent_seed = store

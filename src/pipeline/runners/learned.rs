@@ -1,14 +1,16 @@
 //! SAC and DDPG cells: Algorithm 2 ([`crate::ssa::run`]) on the cell's section, and the trained
 //! actors that transfer and robustness cells execute.
 //!
-//! Transfer and robustness cells need the trained actor of a (source) section: it is trained once
-//! per process and content key (the key of the basic cell that would train it, whose training it
-//! reproduces exactly: same RNG seed, budgets, settings) and kept in memory as a checkpoint
-//! ([`crate::agents::Agent::checkpoint`]) plus mu-hat; every cell restores a fresh agent from it,
-//! so a cell's rows do not depend on which cell trained the actor or on `--jobs`. Separate
-//! processes (shards) each train it once.
+//! Every learned cell writes its trained agent and mu-hat ([`crate::pipeline::saved_model`]).
+//! Transfer and robustness cells need the trained actor of a (source) section, keyed by its
+//! training (the key of the basic cell that trains it, without execution episodes: same RNG seed,
+//! budgets, settings). They deploy, in this order, the one this process already holds, the basic
+//! cell's saved model, the one a deploying cell trained and kept under `_models/`, or train it
+//! here (once per process) and keep it there; every cell restores a fresh agent from it, so a
+//! cell's rows do not depend on where the actor came from or on `--jobs`.
 
 use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Instant;
@@ -22,8 +24,11 @@ use super::{
 };
 use crate::agents::Agent;
 use crate::nn::checkpoint::TensorStore;
-use crate::nn::Mlp;
+use crate::nn::{Activation, Mlp, MlpSpec};
 use crate::pipeline::cell::{Cell, CellConfig};
+use crate::pipeline::saved_model::{
+    training_cell, SavedModel, TrainedModel, MODELS_DIR, MODEL_FILE,
+};
 use crate::pipeline::sections::CellHyper;
 use crate::pipeline::vocabulary::{Algo, Experiment, ExperimentConfig, Variant};
 use crate::shield::Shield;
@@ -45,6 +50,7 @@ pub(super) struct LearnedRunner {
 struct Trained {
     run: crate::ssa::SsaRun,
     agent: Box<dyn Agent>,
+    agent_seed: u64,
     shield: Shield,
     variant: Variant,
     config: SsaConfig,
@@ -58,6 +64,29 @@ fn variant_of(config: &CellConfig) -> Result<Variant, RunnerError> {
             config.algo
         ))
     })
+}
+
+/// Algorithm 2's settings for the cell (an ablation cell's `learner` sets mu-hat's layers).
+fn ssa_config(ctx: &CellContext) -> SsaConfig {
+    let episodes = ctx.config.training_episodes.max(1);
+    let mut config =
+        ctx.config
+            .hyper
+            .ssa_config(episodes, ctx.config.execution_episodes, ctx.env.n_steps());
+    if let Some(learner) = ctx.config.params.learner {
+        config.imitation_hidden = learner.hidden(&config.imitation_hidden);
+    }
+    config
+}
+
+/// mu-hat's shape under `config` (what [`crate::ssa::MlpActor`] builds).
+fn mu_hat_spec(config: &SsaConfig) -> MlpSpec {
+    MlpSpec {
+        input: OBS_DIM,
+        hidden: config.imitation_hidden.clone(),
+        output: 1,
+        output_activation: Activation::Tanh,
+    }
 }
 
 impl LearnedRunner {
@@ -74,17 +103,13 @@ impl LearnedRunner {
     fn train(&self, ctx: &CellContext, rng: &mut ChaCha8Rng) -> Result<Trained, RunnerError> {
         let variant = variant_of(ctx.config)?;
         let hyper = &ctx.config.hyper;
-        let mut agent = self.agent(hyper, rng.next_u64())?;
+        let agent_seed = rng.next_u64();
+        let mut agent = self.agent(hyper, agent_seed)?;
         // A `drl` cell carries no `[shield]`: it steps through the default shield, whose
         // verdicts it ignores.
         let shield = Shield::new(ctx.env, &hyper.shield_config())
             .map_err(|e| RunnerError::Failed(e.to_string()))?;
-        let episodes = ctx.config.training_episodes.max(1);
-        let mut config =
-            hyper.ssa_config(episodes, ctx.config.execution_episodes, ctx.env.n_steps());
-        if let Some(learner) = ctx.config.params.learner {
-            config.imitation_hidden = learner.hidden(&config.imitation_hidden);
-        }
+        let config = ssa_config(ctx);
         let stop = || ctx.stop.load(Ordering::Relaxed);
         let mut progress = |n| ctx.episodes_done(n);
         let run = crate::ssa::run(
@@ -100,6 +125,7 @@ impl LearnedRunner {
         Ok(Trained {
             run,
             agent,
+            agent_seed,
             shield,
             variant,
             config,
@@ -111,11 +137,23 @@ impl CellRunner for LearnedRunner {
     fn run(&self, ctx: &CellContext, rng: &mut ChaCha8Rng) -> Result<CellTables, RunnerError> {
         let Trained {
             run,
+            agent,
+            agent_seed,
             shield,
             variant,
             ..
         } = self.train(ctx, rng)?;
-        let mut tables = CellTables::default();
+        let mut tables = CellTables {
+            model: Some(TrainedModel::new(
+                SavedModel {
+                    agent_seed,
+                    agent: agent.checkpoint(),
+                    mu_hat: run.imitation_deployed.then(|| run.mu_hat.clone()),
+                },
+                &training_cell(ctx.config),
+            )),
+            ..CellTables::default()
+        };
         for (phase, results, wall_time_s, phases) in [
             (
                 Phase::Training,
@@ -185,10 +223,9 @@ fn trained_actor(
     section: &str,
 ) -> Result<Arc<TrainedActor>, RunnerError> {
     let config = training_config(ctx.config, section);
-    let key = Cell::new(config.clone()).key;
     let slot = {
         let mut map = actors().lock().unwrap_or_else(|e| e.into_inner());
-        Arc::clone(map.entry(key).or_default())
+        Arc::clone(map.entry(Cell::new(config.clone()).key).or_default())
     };
     let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
     if let Some(actor) = slot.as_ref() {
@@ -205,23 +242,94 @@ fn trained_actor(
         vehicle: ctx.vehicle,
         env: &env,
         line: ctx.line,
+        results: ctx.results,
         stop: ctx.stop,
         progress: ctx.progress,
     };
-    // The basic runner's RNG and its first draw, the agent's seed.
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let agent_seed = rng.clone().next_u64();
-    let Trained {
-        run, agent, config, ..
-    } = LearnedRunner { algo }.train(&train_ctx, &mut rng)?;
-    let actor = Arc::new(TrainedActor {
-        agent_seed,
-        checkpoint: agent.checkpoint(),
-        mu_hat: run.imitation_deployed.then_some(run.mu_hat),
-        config,
-    });
+    let training = Cell::new(config.clone());
+    let actor = match saved_source(ctx.results, &training, &ssa_config(&train_ctx))? {
+        Some(actor) => actor,
+        None => train_source(&train_ctx, algo, training)?,
+    };
+    let actor = Arc::new(actor);
     *slot = Some(Arc::clone(&actor));
     Ok(actor)
+}
+
+/// Where a trained source may already be: the model of the basic cell that trains it, else the
+/// one a deploying cell trained before.
+fn source_model_paths(results: &Path, training: &Cell) -> [PathBuf; 2] {
+    [
+        results
+            .join(training.config.partition_dir())
+            .join(MODEL_FILE),
+        results
+            .join(MODELS_DIR)
+            .join(format!("{}.safetensors", training.key)),
+    ]
+}
+
+/// The source's saved model where one exists for `training`; a file that does not match (other
+/// shapes, truncated) fails the cell, naming the file.
+fn saved_source(
+    results: &Path,
+    training: &Cell,
+    config: &SsaConfig,
+) -> Result<Option<TrainedActor>, RunnerError> {
+    let spec = mu_hat_spec(config);
+    let [basic, trained_here] = source_model_paths(results, training);
+    let found = match SavedModel::read_if_for(&basic, &training.key, &spec) {
+        Ok(Some(m)) => Some(m),
+        Ok(None) if trained_here.exists() => {
+            Some(SavedModel::read(&trained_here, &training.key, &spec))
+                .transpose()
+                .map_err(|e| RunnerError::Failed(e.to_string()))?
+        }
+        Ok(None) => None,
+        Err(e) => return Err(RunnerError::Failed(e.to_string())),
+    };
+    Ok(found.map(|m| TrainedActor {
+        agent_seed: m.agent_seed,
+        checkpoint: m.agent,
+        mu_hat: m.mu_hat,
+        config: config.clone(),
+    }))
+}
+
+/// Trains the source as its basic cell would and keeps its model under `_models/`, so no other
+/// process or later run trains it again.
+fn train_source(
+    train_ctx: &CellContext,
+    algo: Algo,
+    training: Cell,
+) -> Result<TrainedActor, RunnerError> {
+    // The basic runner's RNG, whose first draw is the agent's seed.
+    let mut rng = ChaCha8Rng::seed_from_u64(train_ctx.config.seed);
+    let Trained {
+        run,
+        agent,
+        agent_seed,
+        config,
+        ..
+    } = LearnedRunner { algo }.train(train_ctx, &mut rng)?;
+    let model = TrainedModel::new(
+        SavedModel {
+            agent_seed,
+            agent: agent.checkpoint(),
+            mu_hat: run.imitation_deployed.then_some(run.mu_hat),
+        },
+        &training,
+    );
+    let [_, path] = source_model_paths(train_ctx.results, &training);
+    model
+        .write(&path)
+        .map_err(|e| RunnerError::Failed(e.to_string()))?;
+    Ok(TrainedActor {
+        agent_seed,
+        checkpoint: model.model.agent,
+        mu_hat: model.model.mu_hat,
+        config,
+    })
 }
 
 /// One execution of a trained actor: its phase, what proposes the actions, the disturbance.

@@ -130,6 +130,8 @@ pub struct CellTables {
     pub steps: Vec<EpisodeSteps>,
     pub interventions: Vec<InterventionRow>,
     pub timings: Vec<TimingRow>,
+    /// A learned cell's trained agent and mu-hat, written next to the tables.
+    pub model: Option<crate::pipeline::saved_model::TrainedModel>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -152,6 +154,8 @@ pub struct CellContext<'a> {
     /// The whole line (experiments that use other sections than the cell's, e.g. a transfer
     /// source).
     pub line: &'a crate::sim::line::Line,
+    /// The results tree (where a deploying cell finds a trained source).
+    pub results: &'a std::path::Path,
     pub(crate) stop: &'a AtomicBool,
     pub(crate) progress: &'a (dyn Fn(u64) + Sync),
 }
