@@ -15,6 +15,7 @@ use super::cell::{Cell, CODE_VERSION};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Mlp, MlpSpec};
 use crate::results::write_bytes_atomic;
+use crate::ssa::training::ObsNormalizer;
 
 /// A learned cell's model, next to its tables.
 pub const MODEL_FILE: &str = "model.safetensors";
@@ -43,14 +44,18 @@ pub struct TrainedModel {
     /// Key and canonical TOML of the cell of the training alone ([`training_cell`]).
     pub training_key: String,
     pub training_config: String,
+    /// How the agent's observation is built from the state, for a reader outside this tool
+    /// (`obs = [loc_m / length_m, vel_mps / max_limit_mps, time_s / scheduled_time_s]`).
+    pub observation: ObsNormalizer,
 }
 
 impl TrainedModel {
-    pub fn new(model: SavedModel, training: &Cell) -> TrainedModel {
+    pub fn new(model: SavedModel, training: &Cell, observation: ObsNormalizer) -> TrainedModel {
         TrainedModel {
             model,
             training_key: training.key.clone(),
             training_config: training.config_toml.clone(),
+            observation,
         }
     }
 
@@ -61,6 +66,7 @@ impl TrainedModel {
                 training_key: &self.training_key,
                 training_config: &self.training_config,
                 version: CODE_VERSION,
+                observation: Some(self.observation),
             },
         )
     }
@@ -81,6 +87,7 @@ pub struct Provenance<'a> {
     /// The canonical TOML of the training configuration.
     pub training_config: &'a str,
     pub version: &'a str,
+    pub observation: Option<ObsNormalizer>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -103,6 +110,16 @@ impl SavedModel {
         ];
         for (k, v) in meta {
             store.metadata.insert(k.into(), v);
+        }
+        if let Some(n) = provenance.observation {
+            let obs = [
+                ("ssa_drl.obs_length_m", n.length_m),
+                ("ssa_drl.obs_max_limit_mps", n.max_limit_mps),
+                ("ssa_drl.obs_scheduled_time_s", n.scheduled_time_s),
+            ];
+            for (k, v) in obs {
+                store.metadata.insert(k.into(), v.to_string());
+            }
         }
         if let Some(net) = &self.mu_hat {
             store.put_mlp(MU_HAT, net);
@@ -184,6 +201,9 @@ impl SavedModel {
             "ssa_drl.version",
             "ssa_drl.agent_seed",
             "ssa_drl.mu_hat",
+            "ssa_drl.obs_length_m",
+            "ssa_drl.obs_max_limit_mps",
+            "ssa_drl.obs_scheduled_time_s",
         ] {
             store.metadata.remove(key);
         }
@@ -226,6 +246,11 @@ mod tests {
         training_key: "abc123",
         training_config: "section = \"up-8\"\n",
         version: "0.1.0",
+        observation: Some(ObsNormalizer {
+            length_m: 2000.0,
+            max_limit_mps: 30.0,
+            scheduled_time_s: 100.0,
+        }),
     };
 
     fn dir(name: &str) -> PathBuf {

@@ -34,7 +34,7 @@ use crate::pipeline::vocabulary::{Algo, Experiment, ExperimentConfig, Variant};
 use crate::shield::Shield;
 use crate::sim::env::TrainEnv;
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
-use crate::ssa::training::OBS_DIM;
+use crate::ssa::training::{ObsNormalizer, OBS_DIM};
 use crate::ssa::SsaConfig;
 
 /// SAC or DDPG in the cell's variant with the cell's hyperparameters ([`CellHyper`]; the
@@ -151,6 +151,7 @@ impl CellRunner for LearnedRunner {
                     mu_hat: run.imitation_deployed.then(|| run.mu_hat.clone()),
                 },
                 &training_cell(ctx.config),
+                ObsNormalizer::new(ctx.env),
             )),
             ..CellTables::default()
         };
@@ -319,6 +320,7 @@ fn train_source(
             mu_hat: run.imitation_deployed.then_some(run.mu_hat),
         },
         &training,
+        ObsNormalizer::new(train_ctx.env),
     );
     let [_, path] = source_model_paths(train_ctx.results, &training);
     model
