@@ -294,7 +294,18 @@ fn ctrl_c_stops_cleanly_and_the_next_run_finishes_the_rest() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(250));
+    // Ctrl-C once the run has started a cell (its handler is installed before any cell starts;
+    // a fixed delay could land before it on a loaded machine and kill the process outright).
+    let started = std::time::Instant::now();
+    let cell_started = || {
+        results.exists()
+            && all_files(&results)
+                .iter()
+                .any(|f| f.ends_with("_cell.toml"))
+    };
+    while !cell_started() && started.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
     let sent = std::process::Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
