@@ -1,6 +1,6 @@
 //! The results tree read by real clients: pyarrow (dataset with hive partitioning, file
 //! metadata) and DuckDB (`read_parquet(..., hive_partitioning = true)`). Needs Python with
-//! `pyarrow` and `duckdb` (`.ci/run` installs them from PyPI); without them the test fails when
+//! `pyarrow` and `duckdb` (`.ci/run` installs them from the Python package registry); without them the test fails when
 //! `CI=true` and is skipped with a note otherwise.
 
 mod pipeline_support;
