@@ -1,7 +1,7 @@
 //! The results tree read by real clients: pyarrow (dataset with hive partitioning, file
 //! metadata) and DuckDB (`read_parquet(..., hive_partitioning = true)`). Needs Python with
-//! `pyarrow` and `duckdb` (`.ci/run` installs them from the Python package registry); without them the test fails when
-//! `CI=true` and is skipped with a note otherwise.
+//! `pyarrow` and `duckdb` (`.ci/run` installs them from the Python package registry); without
+//! them the test fails when `CI=true` and is skipped with a note otherwise.
 
 mod pipeline_support;
 
