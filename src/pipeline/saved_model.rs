@@ -21,8 +21,6 @@ use crate::ssa::training::ObsNormalizer;
 pub const MODEL_FILE: &str = "model.safetensors";
 /// Where a source trained by a deploying cell is kept: `<results>/_models/<training key>.safetensors`.
 pub const MODELS_DIR: &str = "_models";
-/// How a model of another training is refused.
-const OTHER_TRAINING: &str = "trained by another configuration";
 /// The tensors of mu-hat (the agent's own tensors keep their names).
 const MU_HAT: &str = "mu_hat";
 
@@ -151,10 +149,7 @@ impl SavedModel {
         if !path.exists() {
             return Ok(None);
         }
-        match SavedModel::read(path, training_key, mu_hat_spec) {
-            Err(e) if e.problem.starts_with(OTHER_TRAINING) => Ok(None),
-            other => other.map(Some),
-        }
+        Ok(SavedModel::load(path, training_key, mu_hat_spec)?.ok())
     }
 
     /// Reads the model at `path` for `training_key`; mu-hat takes the shape `mu_hat_spec`.
@@ -163,6 +158,21 @@ impl SavedModel {
         training_key: &str,
         mu_hat_spec: &MlpSpec,
     ) -> Result<SavedModel, ModelError> {
+        SavedModel::load(path, training_key, mu_hat_spec)?.map_err(|found| ModelError {
+            file: path.to_path_buf(),
+            problem: format!(
+                "trained by another configuration (training key {found}, this cell needs \
+                 {training_key})"
+            ),
+        })
+    }
+
+    /// The model at `path`; the inner error is the training key of a model of another training.
+    fn load(
+        path: &Path,
+        training_key: &str,
+        mu_hat_spec: &MlpSpec,
+    ) -> Result<Result<SavedModel, String>, ModelError> {
         let bad = |problem: String| ModelError {
             file: path.to_path_buf(),
             problem,
@@ -172,9 +182,7 @@ impl SavedModel {
             .map_err(|e| bad(format!("not a readable model (truncated?): {e}")))?;
         let found = store.meta("ssa_drl.training_key").map_err(bad)?;
         if found != training_key {
-            return Err(bad(format!(
-                "{OTHER_TRAINING} (training key {found}, this cell needs {training_key})"
-            )));
+            return Ok(Err(found.to_string()));
         }
         let agent_seed = store
             .meta("ssa_drl.agent_seed")
@@ -195,23 +203,13 @@ impl SavedModel {
             other => return Err(bad(format!("ssa_drl.mu_hat: `{other}` is not true/false"))),
         };
         store.tensors.retain(|name, _| !name.starts_with("mu_hat."));
-        for key in [
-            "ssa_drl.training_key",
-            "ssa_drl.training_config",
-            "ssa_drl.version",
-            "ssa_drl.agent_seed",
-            "ssa_drl.mu_hat",
-            "ssa_drl.obs_length_m",
-            "ssa_drl.obs_max_limit_mps",
-            "ssa_drl.obs_scheduled_time_s",
-        ] {
-            store.metadata.remove(key);
-        }
-        Ok(SavedModel {
+        // What remains is the agent's own checkpoint, as `Agent::checkpoint` made it.
+        store.metadata.retain(|key, _| !key.starts_with("ssa_drl."));
+        Ok(Ok(SavedModel {
             agent_seed,
             agent: store,
             mu_hat,
-        })
+        }))
     }
 }
 
