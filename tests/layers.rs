@@ -178,6 +178,7 @@ const PIPELINE_LAYERS: &[&str] = &[
     "saved_model",
     "runners",
     "tables",
+    "publish",
     "run",
 ];
 

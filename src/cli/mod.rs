@@ -4,6 +4,7 @@
 mod line;
 mod optimal;
 mod plan;
+mod publish;
 mod report;
 mod reproduce;
 mod run;
@@ -51,6 +52,9 @@ enum Command {
     },
     /// Rebuild the paper's tables and figures from a pipeline's Parquet results.
     Report(report::ReportArgs),
+    /// A slim copy of a results tree's finished cells, to commit (training rows of the steps and
+    /// interventions tables dropped; saved models of chosen cells only).
+    Publish(publish::PublishArgs),
     /// Micro-benchmarks: median and p99 per measurement.
     Bench {
         /// What to measure.
@@ -97,6 +101,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::ReproduceAll(args) => reproduce::run(args),
         Command::Shield { command } => shield::run(command),
         Command::Report(args) => report::run(args),
+        Command::Publish(args) => publish::run(args),
         Command::Bench { topic } => bench(topic),
     }
 }

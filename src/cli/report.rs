@@ -99,12 +99,56 @@ fn cell_env(dir: &Path) -> anyhow::Result<EnvConfig> {
     Ok(config.env)
 }
 
-/// Writes the report of `results` and prints what it wrote and skipped.
+/// Writes the report of `results` and prints what it wrote and skipped. A tree swept over several
+/// values of a `[grid.sweep]` key gets one report per combination of values, under
+/// `<tables>/<key>=<value>/` and `<figures>/<key>=<value>/`, so no table pools configurations.
 pub fn report(results: &Path, line: &Line, mut options: Options) -> anyhow::Result<()> {
     options.references = references(line);
     let data = Results::load(results)?;
-    options.optima = optima(line, &ssa_drl_report::optimum_targets(&data)?);
-    let summary = ssa_drl_report::report_loaded(&data, &options)?;
+    let swept: Vec<(String, Vec<String>)> = data
+        .sweeps()
+        .into_iter()
+        .filter(|(_, values)| values.len() > 1)
+        .collect();
+    if swept.is_empty() {
+        return report_one(&data, line, options);
+    }
+    let keys: Vec<&str> = swept.iter().map(|(k, _)| k.as_str()).collect();
+    println!(
+        "note: the results sweep {}: one report per combination of values",
+        keys.join(", ")
+    );
+    for combination in combinations(&swept) {
+        let folder: PathBuf = combination
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
+        let mut one = options.clone();
+        one.tables_dir = options.tables_dir.join(&folder);
+        one.figures_dir = options.figures_dir.join(&folder);
+        report_one(&Results::load_where(results, &combination)?, line, one)?;
+    }
+    Ok(())
+}
+
+/// Every combination of one value per key, in key order then value order.
+fn combinations(swept: &[(String, Vec<String>)]) -> Vec<Vec<(String, String)>> {
+    swept.iter().fold(vec![Vec::new()], |acc, (key, values)| {
+        acc.iter()
+            .flat_map(|prefix| {
+                values.iter().map(move |v| {
+                    let mut c = prefix.clone();
+                    c.push((key.clone(), v.clone()));
+                    c
+                })
+            })
+            .collect()
+    })
+}
+
+fn report_one(data: &Results, line: &Line, mut options: Options) -> anyhow::Result<()> {
+    options.optima = optima(line, &ssa_drl_report::optimum_targets(data)?);
+    let summary = ssa_drl_report::report_loaded(data, &options)?;
     for note in &summary.skipped {
         println!("note: {note}");
     }
@@ -115,4 +159,22 @@ pub fn report(results: &Path, line: &Line, mut options: Options) -> anyhow::Resu
         options.figures_dir.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn combinations_take_one_value_per_key() {
+        let swept = vec![
+            ("a".to_string(), vec!["1".to_string(), "2".to_string()]),
+            ("b".to_string(), vec!["x".to_string()]),
+        ];
+        let pairs = |c: &[(String, String)]| -> Vec<String> {
+            c.iter().map(|(k, v)| format!("{k}={v}")).collect()
+        };
+        let all: Vec<Vec<String>> = combinations(&swept).iter().map(|c| pairs(c)).collect();
+        assert_eq!(all, vec![vec!["a=1", "b=x"], vec!["a=2", "b=x"]]);
+    }
 }

@@ -9,7 +9,8 @@
 //! variant, experiment parameters), [`sections`] (the hyperparameter sections), [`sweep`]
 //! (`[grid.sweep]`), [`experiments`] (the kinds' own keys), [`cell`], [`spec`] (the parser),
 //! [`cost`] (what a plan still has to run, projected), [`reproduce`] (the paper's section IV as
-//! profiles of pipeline files), [`saved_model`] (a learned cell's trained model), [`runners`] (one per kind, one dispatch), [`tables`], [`run`].
+//! profiles of pipeline files), [`saved_model`] (a learned cell's trained model), [`runners`] (one per kind, one dispatch), [`tables`], [`publish`] (a slim copy of a
+//! results tree to commit), [`run`].
 //!
 //! Naming: `*Settings` is what a user writes (serde, every key optional, the paper's defaults);
 //! `*Config` is the validated value a component is built from.
@@ -32,6 +33,8 @@ pub mod saved_model;
 pub mod runners;
 
 pub mod tables;
+
+pub mod publish;
 
 pub mod run;
 

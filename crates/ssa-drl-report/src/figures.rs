@@ -6,6 +6,9 @@
 //!   supervision curve where the steps carry `supervision_kmh`);
 //! - [`reward_curves`] (`fig:uprewardcurve`): training returns, moving average of window 8, mean
 //!   ± std band over seeds;
+//! - [`learning_curves`]: training return, running time, net energy and protect times as means
+//!   of blocks of episodes (50 at the paper's budget), mean ± std band over seeds (what a run
+//!   that does not converge shows first);
 //! - [`protect_counts`] (`fig:protectcountsbox`, `fig:protectcounts`): box plots and bars of the
 //!   shield's interventions per episode, training and execution;
 //! - [`time_distribution`] (`fig:time_distribution`): heatmap of get-action and state-transition
@@ -139,9 +142,10 @@ type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
 /// Draws every figure the results allow, skipping absent kinds with a note.
 pub fn draw_all(data: &Results, dir: &Path) -> Result<Vec<(&'static str, Outcome)>, ReportError> {
-    let figures: [(&'static str, FigureFn); 7] = [
+    let figures: [(&'static str, FigureFn); 8] = [
         ("speedprofile", speed_profiles),
         ("rewardcurve", reward_curves),
+        ("learningcurves", learning_curves),
         ("protectcountsbox", protect_counts_box),
         ("protectcounts", protect_counts),
         ("time_distribution", time_distribution),
@@ -789,23 +793,126 @@ pub fn reward_curves(data: &Results) -> Result<Figure, ReportError> {
 
 /// Per seed: returns ordered by episode, smoothed with the paper's window.
 pub fn smoothed_returns_per_seed(df: &DataFrame) -> Vec<Vec<f64>> {
+    per_seed(df, "return")
+        .iter()
+        .map(|r| moving_average(r, REWARD_WINDOW))
+        .collect()
+}
+
+/// Per seed (in seed order): `column`'s values ordered by episode.
+fn per_seed(df: &DataFrame, column: &str) -> Vec<Vec<f64>> {
     let seeds = f64s(df, "seed").unwrap_or_default();
     let eps = f64s(df, "episode").unwrap_or_default();
-    let ret = f64s(df, "return").unwrap_or_default();
+    let values = f64s(df, column).unwrap_or_default();
     let mut by_seed: BTreeMap<i64, Vec<(f64, f64)>> = BTreeMap::new();
-    for i in 0..seeds.len() {
+    for ((seed, episode), value) in seeds.iter().zip(&eps).zip(&values) {
         by_seed
-            .entry(seeds[i] as i64)
+            .entry(*seed as i64)
             .or_default()
-            .push((eps[i], ret[i]));
+            .push((*episode, *value));
     }
     by_seed
         .into_values()
         .map(|mut v| {
             v.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let r: Vec<f64> = v.into_iter().map(|(_, r)| r).collect();
-            moving_average(&r, REWARD_WINDOW)
+            v.into_iter().map(|(_, value)| value).collect()
         })
+        .collect()
+}
+
+/// Episodes per point of [`learning_curves`]: a tenth of the longest training, at most 50 (the
+/// paper's budget of 500 episodes gives blocks of 50).
+pub fn learning_block(training_episodes: usize) -> usize {
+    training_episodes.div_ceil(10).clamp(1, 50)
+}
+
+/// The quantities of [`learning_curves`]: column of `episodes.parquet` and axis label.
+const LEARNING_QUANTITIES: [(&str, &str); 4] = [
+    ("return", "Return"),
+    ("running_time_s", "Running time (s)"),
+    ("energy_net_kwh", "Net energy (kWh)"),
+    ("interventions", "Protect times"),
+];
+
+/// Training curves per section (a row of panels each): return, running time, net energy and
+/// protect times, each the mean of a block of [`learning_block`] episodes per seed, then mean ±
+/// std over seeds, plotted at the block's middle episode; one curve per algorithm variant.
+pub fn learning_curves(data: &Results) -> Result<Figure, ReportError> {
+    let Some(episodes) = &data.episodes else {
+        return Ok(Err("no episodes table".into()));
+    };
+    let training = filter_eq(episodes, &[("experiment", "basic"), ("phase", "training")])?;
+    if training.height() == 0 {
+        return Ok(Err(
+            "no training episodes in the basic experiment (fixed policies only)".into(),
+        ));
+    }
+    let variants = labelled_variants(&training);
+    let longest = f64s(&training, "episode")
+        .unwrap_or_default()
+        .into_iter()
+        .fold(0.0, f64::max);
+    let block = learning_block(longest as usize + 1);
+    let mut panels = Vec::new();
+    for section in sections(&training) {
+        let cells = variants
+            .iter()
+            .map(|(_, algo, variant)| {
+                filter_eq(
+                    &training,
+                    &[("section", &section), ("algo", algo), ("variant", variant)],
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        for (column, axis) in LEARNING_QUANTITIES {
+            let mut series = Vec::new();
+            let mut bands = Vec::new();
+            for (i, ((lab, _, _), cell)) in variants.iter().zip(&cells).enumerate() {
+                let curves: Vec<Vec<f64>> = per_seed(cell, column)
+                    .iter()
+                    .map(|v| block_means(v, block))
+                    .collect();
+                if curves.iter().all(Vec::is_empty) {
+                    continue;
+                }
+                let at_block_middle = |points: Points| -> Points {
+                    points
+                        .into_iter()
+                        .map(|(k, y)| ((k + 0.5) * block as f64, y))
+                        .collect()
+                };
+                let (mean, lower, upper) = mean_band(&curves);
+                series.push(Series {
+                    label: lab.clone(),
+                    color: color(i),
+                    points: at_block_middle(mean),
+                    dashed: false,
+                    width: 2,
+                });
+                bands.push(Band {
+                    color: color(i),
+                    lower: at_block_middle(lower),
+                    upper: at_block_middle(upper),
+                });
+            }
+            panels.push(Panel::Lines {
+                title: format!("{}: {axis}", section_title(&section)),
+                x_label: format!("Training episode (means of {block})"),
+                y_label: axis.into(),
+                series,
+                bands,
+                legend: Corner::UpperRight,
+            });
+        }
+    }
+    Ok(Ok((panels, LEARNING_QUANTITIES.len())))
+}
+
+/// Means of consecutive blocks of `block` values (the last block may be shorter).
+fn block_means(values: &[f64], block: usize) -> Vec<f64> {
+    values
+        .chunks(block)
+        .map(|c| c.iter().sum::<f64>() / c.len() as f64)
         .collect()
 }
 

@@ -4,11 +4,15 @@
 //! files of one table are concatenated. Files may differ in optional columns (a later schema adds
 //! e.g. `supervision_kmh`): a column missing from a file is null there.
 //!
+//! A tree swept over a `[grid.sweep]` key holds one cell per value under the same algorithm,
+//! variant, section and seed: [`Results::sweeps`] lists such keys and [`Results::load_where`]
+//! loads one value's cells, so a report never pools different configurations.
+//!
 //! Files are scanned one by one rather than with one glob so that such optional columns (and
 //! hive keys beyond the five documented ones, e.g. `epsilon_r` of a robustness experiment) do not
 //! make the scan fail.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -44,6 +48,20 @@ impl CellRow {
     }
 }
 
+/// Hive keys a results tree has by design (`results/README.md`); any other key is one of a
+/// pipeline's `[grid.sweep]` keys.
+const DESIGN_KEYS: [&str; 9] = [
+    "experiment",
+    "algo",
+    "variant",
+    "section",
+    "seed",
+    "source_section",
+    "epsilon_r",
+    "delta_r",
+    "learner",
+];
+
 /// Hive keys whose values are integers.
 const INTEGER_KEYS: [&str; 1] = ["seed"];
 /// Hive keys whose values are real numbers (robustness disturbance parameters).
@@ -51,9 +69,20 @@ const FLOAT_KEYS: [&str; 2] = ["epsilon_r", "delta_r"];
 
 impl Results {
     pub fn load(root: &Path) -> Result<Results, ReportError> {
+        Results::load_where(root, &[])
+    }
+
+    /// [`Results::load`] of only the cells whose partitions agree with every `(key, value)` of
+    /// `only` (a cell without such a partition key is kept).
+    pub fn load_where(root: &Path, only: &[(String, String)]) -> Result<Results, ReportError> {
         let mut files: BTreeMap<String, Vec<(PathBuf, Partitions)>> = BTreeMap::new();
         let mut cells = Vec::new();
-        walk(root, &mut Vec::new(), &mut files, &mut cells)?;
+        let mut walk = Walk {
+            only,
+            files: &mut files,
+            cells: &mut cells,
+        };
+        walk.dir(root, &mut Vec::new())?;
         if files.is_empty() && cells.is_empty() {
             return Err(ReportError::Empty {
                 dir: root.to_path_buf(),
@@ -74,51 +103,77 @@ impl Results {
             cells,
         })
     }
+
+    /// The `[grid.sweep]` keys of the cells (hive keys beyond the design's) with their distinct
+    /// values, sorted: a tree swept over several values of a key holds results of different
+    /// configurations under the same algorithm, variant, section and seed.
+    pub fn sweeps(&self) -> Vec<(String, Vec<String>)> {
+        let mut sweeps: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
+        for (k, v) in self.cells.iter().flat_map(|c| &c.partitions) {
+            if !DESIGN_KEYS.contains(&k.as_str()) {
+                sweeps.entry(k).or_default().insert(v);
+            }
+        }
+        sweeps
+            .into_iter()
+            .map(|(k, vs)| (k.to_string(), vs.into_iter().map(str::to_string).collect()))
+            .collect()
+    }
 }
 
 type Partitions = Vec<(String, String)>;
 
-/// Depth-first walk in name order (so the concatenation order is deterministic).
-fn walk(
-    dir: &Path,
-    partitions: &mut Partitions,
-    files: &mut BTreeMap<String, Vec<(PathBuf, Partitions)>>,
-    cells: &mut Vec<CellRow>,
-) -> Result<(), ReportError> {
-    let io = |action| {
-        let file = dir.to_path_buf();
-        move |source| ReportError::Io {
-            file,
-            action,
-            source,
-        }
-    };
-    let mut entries: Vec<_> = fs::read_dir(dir)
-        .map_err(io("listing"))?
-        .collect::<Result<_, _>>()
-        .map_err(io("listing"))?;
-    entries.sort_by_key(|e| e.file_name());
-    for entry in entries {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let path = entry.path();
-        if path.is_dir() {
-            if let Some((k, v)) = name.split_once('=') {
-                partitions.push((k.to_string(), v.to_string()));
-                walk(&path, partitions, files, cells)?;
-                partitions.pop();
-            }
-        } else if name == "_cell.toml" {
-            cells.push(read_cell_state(&path, partitions)?);
-        } else if let Some(table) = name.strip_suffix(".parquet") {
-            if !name.starts_with('.') && !partitions.is_empty() {
-                files
-                    .entry(table.to_string())
-                    .or_default()
-                    .push((path, partitions.clone()));
-            }
-        }
+/// A depth-first walk in name order (so the concatenation order is deterministic) that keeps
+/// only the partitions `only` allows.
+struct Walk<'a> {
+    only: &'a [(String, String)],
+    files: &'a mut BTreeMap<String, Vec<(PathBuf, Partitions)>>,
+    cells: &'a mut Vec<CellRow>,
+}
+
+impl Walk<'_> {
+    fn allows(&self, key: &str, value: &str) -> bool {
+        self.only.iter().all(|(k, v)| k != key || v == value)
     }
-    Ok(())
+
+    fn dir(&mut self, dir: &Path, partitions: &mut Partitions) -> Result<(), ReportError> {
+        let io = |action| {
+            let file = dir.to_path_buf();
+            move |source| ReportError::Io {
+                file,
+                action,
+                source,
+            }
+        };
+        let mut entries: Vec<_> = fs::read_dir(dir)
+            .map_err(io("listing"))?
+            .collect::<Result<_, _>>()
+            .map_err(io("listing"))?;
+        entries.sort_by_key(|e| e.file_name());
+        for entry in entries {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let path = entry.path();
+            if path.is_dir() {
+                if let Some((k, v)) = name.split_once('=') {
+                    if self.allows(k, v) {
+                        partitions.push((k.to_string(), v.to_string()));
+                        self.dir(&path, partitions)?;
+                        partitions.pop();
+                    }
+                }
+            } else if name == "_cell.toml" {
+                self.cells.push(read_cell_state(&path, partitions)?);
+            } else if let Some(table) = name.strip_suffix(".parquet") {
+                if !name.starts_with('.') && !partitions.is_empty() {
+                    self.files
+                        .entry(table.to_string())
+                        .or_default()
+                        .push((path, partitions.clone()));
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Reads `key` and `status` from a `_cell.toml` (top-level `name = "value"` lines).

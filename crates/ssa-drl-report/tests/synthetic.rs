@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
 use ssa_drl_report::inspect;
-use ssa_drl_report::{report, OptimumAt, OptimumValue, Options, SectionRef};
+use ssa_drl_report::{report, OptimumAt, OptimumValue, Options, Results, SectionRef};
 
 const STEPS: usize = 30;
 const DX_M: f64 = 50.0;
@@ -309,6 +309,7 @@ fn every_table_and_figure_from_a_synthetic_tree() {
     for stem in [
         "speedprofile",
         "rewardcurve",
+        "learningcurves",
         "protectcountsbox",
         "protectcounts",
         "time_distribution",
@@ -506,4 +507,38 @@ fn get(row: &[(String, String)], column: &str) -> String {
     inspect::value(row, column)
         .unwrap_or_else(|| panic!("no column {column} in {row:?}"))
         .to_string()
+}
+
+#[test]
+fn a_swept_tree_lists_its_sweep_keys_and_loads_one_value_at_a_time() {
+    let dir = temp_dir("swept");
+    let root = dir.join("results").join("swept");
+    for scale in ["1.0", "0.01"] {
+        for seed in [1, 2] {
+            let mut c = cell("basic", "sac", "ssa", "up-3", seed);
+            c.extra = vec![("training_reward_scale", scale.into())];
+            c.write(&root, TRAINING, false);
+        }
+    }
+    cell("basic", "flat-out", "none", "up-3", 1).write(&root, 0, false);
+    let all = Results::load(&root).unwrap();
+    assert_eq!(
+        all.sweeps(),
+        vec![(
+            "training_reward_scale".to_string(),
+            vec!["0.01".to_string(), "1.0".to_string()]
+        )]
+    );
+    let rows = |r: &Results| r.episodes.as_ref().unwrap().height();
+    let per_cell = (TRAINING + EXECUTION) as usize;
+    assert_eq!(rows(&all), 4 * per_cell + EXECUTION as usize);
+    let only = [("training_reward_scale".to_string(), "0.01".to_string())];
+    let one = Results::load_where(&root, &only).unwrap();
+    // Both seeds at 0.01, and the fixed policy, which has no such partition.
+    assert_eq!(rows(&one), 2 * per_cell + EXECUTION as usize);
+    assert_eq!(one.cells.len(), 3);
+    assert!(one
+        .cells
+        .iter()
+        .all(|c| c.get("training_reward_scale").is_none_or(|v| v == "0.01")));
 }
