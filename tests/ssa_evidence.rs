@@ -1,19 +1,20 @@
-//! The issue's evidence, short version: on `up-4` and `down-4` with a fixed seed and a test-sized
-//! budget (two hidden layers of 64, 100 training episodes, mu-hat one layer of 64), SSA-SAC and
-//! SSA-DDPG never overspeed in training or execution, and Shield-DRL never does either; mu-hat
-//! passes the deployment check and is the policy SSA executes; SSA's execution protect count is
-//! below Shield-DRL's for the same seed, with both completing the trip; plain DRL is trained
-//! without a shield and overspeeds early. The longer comparison is `pipelines/evidence.toml`.
+//! SSA-DRL against Shield-DRL and plain DRL on `up-4` and `down-4` at a test-sized budget (two
+//! hidden layers of 64, 100 training episodes, mu-hat one layer of 64):
 //!
-//! Why this budget: at 30 episodes of 32-unit networks (this test's earlier budget) SAC's
-//! deterministic action `tanh(mean)` still crawls at the speed floor, so neither SAC variant was
-//! ever corrected in execution (0 vs 0) and a protect comparison said nothing. Measured with seeds
-//! 1-6 at this budget: Shield-SAC is corrected on every seed (1-11 times per execution episode)
-//! and every execution episode of both variants finishes the trip; SSA is strictly below Shield
-//! for DDPG on every seed and for SAC on seeds 2, 4 and 6, while on seeds 1, 3 and 5 SSA-SAC ties
-//! or exceeds Shield-SAC on a section (up-4: 3 vs 1, 3 vs 3, 1 vs 1): SAC at 100 episodes is
-//! still seed-dependent. Summed over the six seeds SSA-SAC has 13 vs 21 (up-4) and 12 vs 36
-//! (down-4) per execution episode.
+//! - safety, on one seed (fast): SSA-SAC, SSA-DDPG and Shield-DRL never overspeed in training or
+//!   execution, every execution finishes the trip, every intervention is recorded with a reason;
+//!   plain DRL is trained without a shield and overspeeds early;
+//! - the README's claim, on seeds 1-6 (`--ignored`; `.ci/run` runs it): SSA's execution protect
+//!   count summed over the six seeds is at most 70 % of Shield-DRL's for each section and
+//!   algorithm, and every SSA execution finishes the trip. Every seed counts: no seed is picked.
+//!   One execution episode per seed, since the deployed policy and the environment are
+//!   deterministic (ten episodes would be ten copies). The running-time condition (within the
+//!   schedule + 30 s) does not hold at this budget and is printed, not asserted: at 100
+//!   episodes SSA's executions take 126-757 s against schedules of 101-104 s; at 300
+//!   (`SSA_DRL_EVIDENCE_EPISODES=300`) DDPG's take 125-138 s and SAC's 126-274 s, about where
+//!   the paper's reward itself has its optimum (README, "What the reward asks for").
+//!
+//! The longer comparison is `pipelines/evidence.toml`.
 
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
@@ -25,7 +26,13 @@ use ssa_drl::ssa::training::TrainingConfig;
 use ssa_drl::ssa::{run, PolicyKind, SsaConfig, SsaRun, Variant};
 
 const HIDDEN: [usize; 2] = [64, 64];
-const SEED: u64 = 6;
+/// The seed of the fast safety tests (the claim test uses every seed of [`CLAIM_SEEDS`]).
+const SEED: u64 = 1;
+const CLAIM_SEEDS: std::ops::RangeInclusive<u64> = 1..=6;
+/// SSA's summed execution protects may be at most this share of Shield-DRL's.
+const CLAIM_SHARE: f64 = 0.7;
+/// The paper's schedule margin (section IV.B).
+const SCHEDULE_MARGIN_S: f64 = 30.0;
 
 fn agent(algo: &str, seed: u64) -> Box<dyn Agent> {
     if algo == "sac" {
@@ -45,7 +52,19 @@ fn agent(algo: &str, seed: u64) -> Box<dyn Agent> {
     }
 }
 
+/// A measurement knob (the budget and reward scale of a longer run by hand); unset in CI.
+fn knob<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name).map_or(default, |v| {
+        v.parse()
+            .unwrap_or_else(|_| panic!("{name}={v} is not a valid value"))
+    })
+}
+
 fn train(section: &str, algo: &str, variant: Variant) -> SsaRun {
+    train_seed(section, algo, variant, SEED, 2)
+}
+
+fn train_seed(section: &str, algo: &str, variant: Variant, seed: u64, execution: u32) -> SsaRun {
     let line = Line::shipped();
     let env = TrainEnv::new(
         line.section(section).unwrap(),
@@ -56,16 +75,20 @@ fn train(section: &str, algo: &str, variant: Variant) -> SsaRun {
     let shield = Shield::new(&env, &ShieldConfig::default()).unwrap();
     let config = SsaConfig {
         training: TrainingConfig {
-            episodes: 100,
+            episodes: knob("SSA_DRL_EVIDENCE_EPISODES", 100),
             warmup_steps: 100,
+            reward_scale: knob(
+                "SSA_DRL_EVIDENCE_REWARD_SCALE",
+                TrainingConfig::default().reward_scale,
+            ),
             ..TrainingConfig::default()
         },
-        execution_episodes: 2,
+        execution_episodes: execution,
         imitation_hidden: vec![64],
         ..SsaConfig::default()
     };
-    let mut rng = ChaCha8Rng::seed_from_u64(SEED);
-    let mut agent = agent(algo, SEED);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut agent = agent(algo, seed);
     run(
         agent.as_mut(),
         &shield,
@@ -150,13 +173,53 @@ fn ssa_and_shield_never_overspeed_and_ssa_protects_less() {
                 }
                 protects.push(execution_protects(&r));
             }
-            let (shield, ssa) = (protects[0], protects[1]);
-            assert!(
-                ssa < shield,
-                "{section} {algo}: ssa {ssa} vs shield {shield}"
-            );
+            eprintln!("{section} {algo}: execution protects shield, ssa {protects:?}");
         }
     }
+}
+
+#[test]
+#[ignore = "the claim over six seeds: 48 trainings, minutes; .ci/run runs it"]
+fn ssa_protects_at_most_70_percent_of_shield_over_six_seeds() {
+    let line = Line::shipped();
+    let mut failures = Vec::new();
+    for section in ["up-4", "down-4"] {
+        let schedule_s = line.section(section).unwrap().scheduled_time_s;
+        for algo in ["sac", "ddpg"] {
+            let (mut shield, mut ssa, mut on_time) = (0u32, 0u32, 0usize);
+            for seed in CLAIM_SEEDS {
+                let sh = train_seed(section, algo, Variant::Shield, seed, 1);
+                let ss = train_seed(section, algo, Variant::Ssa, seed, 1);
+                let time_s = ss.execution[0].summary.running_time_s;
+                assert!(
+                    ss.execution[0].summary.stopped,
+                    "{section} {algo} seed {seed}"
+                );
+                let met = time_s <= schedule_s + SCHEDULE_MARGIN_S;
+                eprintln!(
+                    "{section} {algo} seed {seed}: execution protects shield {}, ssa {}; ssa \
+                     running time {time_s:.1} s (schedule {schedule_s:.1} s), mu-hat deployed {}",
+                    execution_protects(&sh),
+                    execution_protects(&ss),
+                    ss.imitation_deployed
+                );
+                shield += execution_protects(&sh);
+                ssa += execution_protects(&ss);
+                on_time += usize::from(met);
+            }
+            let seeds = CLAIM_SEEDS.count();
+            eprintln!(
+                "{section} {algo}: summed over seeds 1-{seeds}: ssa {ssa} vs shield {shield}; \
+                 ssa on time on {on_time} of {seeds} seeds"
+            );
+            if f64::from(ssa) > CLAIM_SHARE * f64::from(shield) {
+                failures.push(format!(
+                    "{section} {algo}: ssa {ssa} > 70 % of shield {shield}"
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
 }
 
 #[test]
@@ -174,7 +237,7 @@ fn plain_drl_is_not_protected_and_overspeeds_early() {
                 .sum::<u32>();
         }
     }
-    // Unshielded exploration hits the limit within the first four episodes (seed 6).
+    // Unshielded exploration hits the limit within the first four episodes.
     assert!(early_overspeed > 0);
 }
 

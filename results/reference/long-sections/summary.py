@@ -1,0 +1,65 @@
+"""The tables of this folder's README, computed from the committed Parquet files with DuckDB.
+
+Run from the repository root:  python3 results/reference/long-sections/summary.py
+Needs: duckdb (the Python package registry).  Prints Markdown.
+"""
+import pathlib
+import tomllib
+
+import duckdb
+
+HERE = pathlib.Path(__file__).resolve().parent
+LINE = HERE.parents[2] / "pipelines" / "lines" / "chengdu-line17.toml"
+MARGIN_S = 30.0  # the paper's schedule margin (section IV.B)
+
+schedule = {s["id"]: s["scheduled_time_s"] for s in tomllib.loads(LINE.read_text())["section"]}
+con = duckdb.connect()
+con.execute("create table schedule (section varchar, schedule_s double)")
+con.executemany("insert into schedule values (?, ?)", list(schedule.items()))
+con.execute(
+    f"""create view episodes as select * from read_parquet('{HERE}/**/episodes.parquet',
+        hive_partitioning = true, union_by_name = true)"""
+)
+
+
+def markdown(title, query):
+    rows = con.execute(query).fetchall()
+    names = [d[0] for d in con.description]
+    print(f"\n### {title}\n")
+    print("| " + " | ".join(names) + " |")
+    print("|" + "---|" * len(names))
+    for r in rows:
+        cells = [f"{v:.1f}" if isinstance(v, float) else str(v) for v in r]
+        print("| " + " | ".join(cells) + " |")
+
+
+markdown(
+    "Execution (deterministic: the 10 execution episodes of a cell are identical; one row per cell)",
+    f"""
+    select e.section, e.algo, e.seed, e.training_reward_scale as reward_scale,
+           s.schedule_s, avg(e.running_time_s) as running_time_s,
+           avg(e.running_time_s) - s.schedule_s as late_s,
+           bool_and(e.stopped and e.running_time_s <= s.schedule_s + {MARGIN_S}) as within_30_s,
+           avg(e.energy_net_kwh) as energy_net_kwh, avg(e.interventions) as protects,
+           any_value(e.deployed_policy) as deployed
+    from episodes e join schedule s using (section)
+    where e.phase = 'execution'
+    group by all order by e.section, e.algo, e.seed, reward_scale desc""",
+)
+
+markdown(
+    "Training, last 50 episodes: what the critic believes against what the episodes return",
+    """
+    select section, algo, seed, training_reward_scale as reward_scale,
+           avg(running_time_s) as running_time_s, avg(interventions) as protects,
+           avg(q_start) as q_start, avg(discounted_return) as discounted_return,
+           avg(reward_time_steps) / avg(reward_energy + reward_time_steps + reward_time_terminal
+               + reward_comfort) * 100 as time_term_pct,
+           avg(critic_loss) as critic_loss
+    from episodes e
+    where phase = 'training'
+      and episode >= (select max(episode) from episodes f where f.phase = 'training'
+                      and f.section = e.section and f.algo = e.algo and f.seed = e.seed
+                      and f.training_reward_scale = e.training_reward_scale) - 49
+    group by all order by section, algo, seed, reward_scale desc""",
+)
