@@ -10,7 +10,7 @@
 //!   One execution episode per seed, since the deployed policy and the environment are
 //!   deterministic (ten episodes would be ten copies). The running-time condition (within the
 //!   schedule + 30 s) does not hold at this budget and is printed, not asserted: at 100
-//!   episodes SSA's executions take 126-757 s against schedules of 101-104 s; at 300
+//!   episodes SSA's executions take 144-757 s against schedules of 101-104 s; at 300
 //!   (`SSA_DRL_EVIDENCE_EPISODES=300`) DDPG's take 125-138 s and SAC's 126-274 s, about where
 //!   the paper's reward itself has its optimum (README, "What the reward asks for").
 //!
