@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use rayon::prelude::*;
 use ssa_drl::baselines::optimal::{
-    distance_model_shift, refinement_study, OptimalConfig, OptimalSolution, Refinement,
+    distance_model_shift, refinement_study, Objective, OptimalConfig, OptimalSolution, Refinement,
     RefinementRow, Rules, Solver, TimeLimit,
 };
 use ssa_drl::results::trajectory::trajectory_batch;
@@ -37,6 +37,11 @@ pub struct OptimalArgs {
     /// The switching rules whose trajectory `--out` writes: free | switching.
     #[arg(long = "variant", default_value = "switching")]
     rules: Rules,
+    /// What the DP minimises at the running time: `energy` (net energy, the baseline) or
+    /// `reward` (the paper's reward without its terminal and comfort terms: where the reward
+    /// itself puts its optimum, with a sweep over --time).
+    #[arg(long, default_value = "energy")]
+    objective: Objective,
     /// Output Parquet file (one row per step); needs --section.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
@@ -71,6 +76,7 @@ pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
     let config = OptimalConfig {
         rules: args.rules,
         time: TimeLimit::Scheduled { extra_s: 0.0 },
+        objective: args.objective,
         env: EnvConfig {
             dx_m: args.dx,
             ..EnvConfig::default()
@@ -129,7 +135,7 @@ pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
 fn print_line(s: &OptimalSolution) {
     let summary = &s.episode.summary;
     println!(
-        "{} {} T={:.3} s achieved={:.3} s net={:.4} kWh traction={:.4} kWh regen={:.4} kWh overspeed_steps={} stopped={} lambda={:.3e} kWh/s passes={}",
+        "{} {} T={:.3} s achieved={:.3} s net={:.4} kWh traction={:.4} kWh regen={:.4} kWh overspeed_steps={} stopped={} return={:.1} lambda={:.3e} /s passes={}",
         s.section,
         s.rules.as_str(),
         s.time_limit_s.unwrap_or(f64::NAN),
@@ -139,6 +145,7 @@ fn print_line(s: &OptimalSolution) {
         s.energy_regen_kwh(),
         summary.overspeed_steps,
         summary.stopped,
+        summary.return_,
         s.lambda_kwh_per_s,
         s.passes
     );

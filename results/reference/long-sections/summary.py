@@ -1,9 +1,11 @@
 """The tables of this folder's README, computed from the committed Parquet files with DuckDB.
 
-Run from the repository root:  python3 results/reference/long-sections/summary.py
+Run from the repository root:  python3 results/reference/long-sections/summary.py [RESULTS]
+(RESULTS: another tree of the same pipeline, e.g. the full one it was published from).
 Needs: duckdb (the Python package registry).  Prints Markdown.
 """
 import pathlib
+import sys
 import tomllib
 
 import duckdb
@@ -16,8 +18,9 @@ schedule = {s["id"]: s["scheduled_time_s"] for s in tomllib.loads(LINE.read_text
 con = duckdb.connect()
 con.execute("create table schedule (section varchar, schedule_s double)")
 con.executemany("insert into schedule values (?, ?)", list(schedule.items()))
+TREE = pathlib.Path(sys.argv[1]) if len(sys.argv) > 1 else HERE
 con.execute(
-    f"""create view episodes as select * from read_parquet('{HERE}/**/episodes.parquet',
+    f"""create view episodes as select * from read_parquet('{TREE}/**/episodes.parquet',
         hive_partitioning = true, union_by_name = true)"""
 )
 
@@ -40,11 +43,13 @@ markdown(
            s.schedule_s, avg(e.running_time_s) as running_time_s,
            avg(e.running_time_s) - s.schedule_s as late_s,
            bool_and(e.stopped and e.running_time_s <= s.schedule_s + {MARGIN_S}) as within_30_s,
-           avg(e.energy_net_kwh) as energy_net_kwh, avg(e.interventions) as protects,
+           avg(e.return) as return, avg(e.energy_net_kwh) as energy_net_kwh,
+           avg(e.interventions) as protects,
            any_value(e.deployed_policy) as deployed
     from episodes e join schedule s using (section)
     where e.phase = 'execution'
-    group by all order by e.section, e.algo, e.seed, reward_scale desc""",
+    group by e.section, e.algo, e.seed, e.training_reward_scale, s.schedule_s
+    order by e.section, e.algo, e.seed, reward_scale desc""",
 )
 
 markdown(
@@ -61,5 +66,6 @@ markdown(
       and episode >= (select max(episode) from episodes f where f.phase = 'training'
                       and f.section = e.section and f.algo = e.algo and f.seed = e.seed
                       and f.training_reward_scale = e.training_reward_scale) - 49
-    group by all order by section, algo, seed, reward_scale desc""",
+    group by section, algo, seed, training_reward_scale
+    order by section, algo, seed, reward_scale desc""",
 )

@@ -168,11 +168,65 @@ pub enum TimeLimit {
     MinimumTime,
 }
 
+/// What the DP minimises besides the priced running time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Objective {
+    /// Net energy (kWh): the optimal-control baseline.
+    #[default]
+    Energy,
+    /// The paper's reward (`reward`) as a cost, without the two terms that are not a function of
+    /// one step's grid transition: every step's E_t (`eq:energy`) and mid-step D^T_t
+    /// (`eq:time`); the last step's energy only. The terminal D^T_t depends on the running time
+    /// alone, so a sweep over time limits plus that term finds where the reward has its optimum;
+    /// C_t (`eq:comfort`) depends on the previous step's acceleration, which the grid does not
+    /// hold (a profile's comfort cost shows in its replayed episode).
+    Reward,
+}
+
+impl Objective {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Objective::Energy => "energy",
+            Objective::Reward => "reward",
+        }
+    }
+
+    /// One transition's cost under this objective.
+    fn step_cost(self, step: &crate::sim::env::Step) -> f64 {
+        match self {
+            Objective::Energy => step.energy_traction_kwh - step.energy_regen_kwh,
+            Objective::Reward if step.terminal => step.reward.energy,
+            Objective::Reward => step.reward.energy + step.reward.time,
+        }
+    }
+
+    /// A replayed run's cost under this objective (what [`Objective::step_cost`] sums).
+    fn run_cost(self, episode: &Episode) -> f64 {
+        let s = &episode.summary;
+        match self {
+            Objective::Energy => s.energy_net_kwh(),
+            Objective::Reward => s.reward_energy + s.reward_time_steps,
+        }
+    }
+}
+
+impl std::str::FromStr for Objective {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "energy" => Ok(Objective::Energy),
+            "reward" => Ok(Objective::Reward),
+            other => Err(format!("unknown objective `{other}` (energy, reward)")),
+        }
+    }
+}
+
 /// Grid and model settings of the DP.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OptimalConfig {
     pub rules: Rules,
     pub time: TimeLimit,
+    pub objective: Objective,
     /// The environment the optimum must be achievable in (distance step, floor, schedule).
     pub env: EnvConfig,
     /// Speed grid spacing (m/s).
@@ -186,6 +240,7 @@ impl Default for OptimalConfig {
         OptimalConfig {
             rules: Rules::Switching,
             time: TimeLimit::Scheduled { extra_s: 0.0 },
+            objective: Objective::Energy,
             env: EnvConfig::default(),
             speed_step_mps: 0.05,
             action_levels_per_side: 20,
@@ -227,8 +282,11 @@ pub struct OptimalSolution {
     pub rules: Rules,
     /// The running-time limit (s); `None` for the minimum-time objective.
     pub time_limit_s: Option<f64>,
-    /// The price of time the bisection settled on (kWh/s).
+    /// The price of time the bisection settled on (kWh/s; cost units per s with
+    /// [`Objective::Reward`]).
     pub lambda_kwh_per_s: f64,
+    /// The objective's value of the replayed run ([`Objective`]): what the solver minimised.
+    pub cost: f64,
     /// One action per step; replaying them through `run_episode` gives `episode` exactly.
     pub actions: Vec<f64>,
     pub episode: Episode,
@@ -280,10 +338,11 @@ struct Candidate<'a> {
     base: &'a Side,
 }
 
-/// One grid transition: net energy (kWh), duration (s), successor bracket on the speed grid.
+/// One grid transition: cost ([`Objective`]: net energy in kWh by default), duration (s),
+/// successor bracket on the speed grid.
 #[derive(Debug, Clone, Copy)]
 struct Entry {
-    cost_kwh: f32,
+    cost: f32,
     dt_s: f32,
     /// Interpolation weight of grid point `next + 1`, linear in v^2.
     frac: f32,
@@ -292,7 +351,7 @@ struct Entry {
 }
 
 const NO_ENTRY: Entry = Entry {
-    cost_kwh: 0.0,
+    cost: 0.0,
     dt_s: 0.0,
     frac: 0.0,
     next: u32::MAX,
@@ -301,7 +360,7 @@ const NO_ENTRY: Entry = Entry {
 /// The exact stop on the last step from one grid speed.
 #[derive(Debug, Clone, Copy)]
 struct StopEntry {
-    cost_kwh: f64,
+    cost: f64,
     dt_s: f64,
     mode: Mode,
 }
@@ -310,6 +369,7 @@ struct StopEntry {
 #[derive(Debug, Clone)]
 pub struct Solver {
     env: TrainEnv,
+    objective: Objective,
     speed_step_mps: f64,
     /// Grid speeds (m/s) and their squares.
     speeds_mps: Vec<f64>,
@@ -399,6 +459,7 @@ impl Solver {
             .collect();
         let mut solver = Solver {
             env,
+            objective: config.objective,
             speed_step_mps: dv,
             speeds_mps,
             speeds_sq,
@@ -445,7 +506,7 @@ impl Solver {
                 }
                 let state = self.grid_state(last, self.speeds_mps[i]);
                 Ok(self.stop_step(&state)?.map(|step| StopEntry {
-                    cost_kwh: step.energy_traction_kwh - step.energy_regen_kwh,
+                    cost: self.objective.step_cost(&step),
                     dt_s: step.dt_s,
                     mode: step.mode,
                 }))
@@ -472,7 +533,7 @@ impl Solver {
         }
         match self.bracket(step.next.vel_mps) {
             Some((next, frac)) => Entry {
-                cost_kwh: (step.energy_traction_kwh - step.energy_regen_kwh) as f32,
+                cost: self.objective.step_cost(step) as f32,
                 dt_s: step.dt_s as f32,
                 frac: frac as f32,
                 next: next as u32,
@@ -555,7 +616,7 @@ impl Solver {
                 passes += 1;
                 let time_s = mid.run.running_time_s();
                 if time_s <= limit_s {
-                    if mid.run.energy_net_kwh() < best.run.energy_net_kwh() {
+                    if mid.run.cost < best.run.cost {
                         best = Rc::clone(&mid);
                     }
                     hi = mid;
@@ -569,7 +630,7 @@ impl Solver {
             let mut solution = best.run.clone();
             if limit_s - solution.running_time_s() >= TIME_TOLERANCE_S {
                 if let Some(closer) = self.close_gap(rules, limit_s, &lo, &best)? {
-                    if closer.energy_net_kwh() < solution.energy_net_kwh() {
+                    if closer.cost < solution.cost {
                         solution = closer;
                     }
                 }
@@ -775,7 +836,7 @@ impl Solver {
         let last = &mut values[(n - 1) * layer..];
         for (i, stop) in self.stops.iter().enumerate() {
             let Some(stop) = stop else { continue };
-            let q = stop.cost_kwh + lambda * stop.dt_s;
+            let q = stop.cost + lambda * stop.dt_s;
             for prev in [Mode::Traction, Mode::Coasting, Mode::Braking] {
                 if rules.allows(prev, stop.mode) {
                     let cell = &mut last[rules.slot(prev) * nv + i];
@@ -800,7 +861,7 @@ impl Solver {
                     let v = &next[rules.slot(mode) * nv..];
                     let j = entry.next as usize;
                     let to_go = v[j] + f64::from(entry.frac) * (v[j + 1] - v[j]);
-                    let q = f64::from(entry.cost_kwh) + lambda * f64::from(entry.dt_s) + to_go;
+                    let q = f64::from(entry.cost) + lambda * f64::from(entry.dt_s) + to_go;
                     let m = mode_index(mode);
                     best[m] = best[m].min(q);
                 }
@@ -908,6 +969,7 @@ impl Solver {
     ) -> Result<OptimalSolution, OptimalError> {
         let episode = run_episode(&self.env, |s| actions[s.step as usize])?;
         Ok(OptimalSolution {
+            cost: self.objective.run_cost(&episode),
             section: self.env.section_id().to_string(),
             rules,
             time_limit_s: None,
@@ -920,7 +982,7 @@ impl Solver {
     }
 }
 
-/// Keeps `candidate` in `best` if it meets the limit with less energy; its slack (s) if it meets
+/// Keeps `candidate` in `best` if it meets the limit at a lower cost; its slack (s) if it meets
 /// the limit.
 fn keep_within(
     best: &mut Option<OptimalSolution>,
@@ -932,10 +994,7 @@ fn keep_within(
     if slack_s < 0.0 {
         return None;
     }
-    if best
-        .as_ref()
-        .is_none_or(|b| run.energy_net_kwh() < b.energy_net_kwh())
-    {
+    if best.as_ref().is_none_or(|b| run.cost < b.cost) {
         *best = Some(run.clone());
     }
     Some(slack_s)
@@ -956,6 +1015,46 @@ pub(super) mod tests {
     const SCHEDULED: TimeLimit = TimeLimit::Scheduled { extra_s: 0.0 };
     /// How close below the limit the bisection with the fine replay lands (s).
     pub(super) const TIGHT_TIME_S: f64 = 0.05;
+
+    /// The reward objective minimises what it says: at the same time limit its profile's reward
+    /// cost is at most the minimum-energy profile's, and without a binding limit it arrives
+    /// where the reward prefers, after the schedule (`eq:time`'s mid-step term).
+    #[test]
+    fn the_reward_objective_beats_the_energy_profiles_on_the_reward() {
+        let energy = solver("up-4", &OptimalConfig::default());
+        let reward = solver(
+            "up-4",
+            &OptimalConfig {
+                objective: Objective::Reward,
+                ..OptimalConfig::default()
+            },
+        );
+        let schedule_s = energy.env().scheduled_time_s();
+        for extra_s in [0.0, 15.0, 60.0] {
+            let limit = TimeLimit::Scheduled { extra_s };
+            let (e, r) = (
+                energy.solve(Rules::Switching, limit).unwrap(),
+                reward.solve(Rules::Switching, limit).unwrap(),
+            );
+            let reward_cost = Objective::Reward.run_cost(&e.episode);
+            assert!(
+                r.cost <= reward_cost + 1e-6,
+                "+{extra_s} s: {} vs {reward_cost}",
+                r.cost
+            );
+            assert!(r.running_time_s() <= schedule_s + extra_s + TIGHT_TIME_S);
+            assert_eq!(r.episode.summary.overspeed_steps, 0);
+            assert!(r.episode.summary.stopped);
+        }
+        let free = reward
+            .solve(Rules::Switching, TimeLimit::Scheduled { extra_s: 100.0 })
+            .unwrap();
+        let late_s = free.running_time_s() - schedule_s;
+        assert!(
+            (5.0..60.0).contains(&late_s),
+            "the reward's own optimum: {late_s:.1} s late"
+        );
+    }
 
     #[test]
     fn replaying_the_actions_reproduces_a_safe_stopping_run() {
