@@ -3,6 +3,12 @@
 //! each cell still has to take. A cell's steps are exact (a distance-stepped episode of a section
 //! always takes that section's `n_steps`), so the model's only estimate is the cost per step.
 //!
+//! One part of a step's cost is not constant: SSA's behaviour-cloning updates of mu-hat fit whole
+//! trajectories of D-hat (`|B-hat|` of them per update, `eq:bestmemory`), so their cost per
+//! environment step grows with the section's steps per episode. It is measured apart
+//! (`bc_seconds_per_step_per_episode_step`, from the timings' `bc_update_s`) and projected times
+//! the section's steps; a calibration without it folds it into the per-step figure.
+//!
 //! Costs come from the results tree being projected where it holds finished cells of that kind,
 //! else from `pipelines/calibration/step-costs.toml` (compiled in; written by `ssa-drl plan --write-costs`
 //! from a measured run, with the machine it was measured on).
@@ -12,7 +18,7 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use arrow_array::types::Int32Type;
-use arrow_array::{Array, DictionaryArray, Float64Array, StringArray, UInt64Array};
+use arrow_array::{Array, DictionaryArray, Float64Array, StringArray, UInt32Array, UInt64Array};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde::{Deserialize, Serialize};
 
@@ -60,6 +66,20 @@ pub struct StepCost {
     pub seconds_per_step: f64,
     /// How many steps the figure averages (its weight when two sources are merged).
     pub steps: u64,
+    /// SSA training: seconds of mu-hat's behaviour-cloning updates per environment step and per
+    /// step of an episode (their batches are whole trajectories), not in `seconds_per_step`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bc_seconds_per_step_per_episode_step: Option<f64>,
+}
+
+/// Sums over finished cells of one kind: wall time, steps, and the BC part.
+#[derive(Debug, Default)]
+struct Sums {
+    wall_s: f64,
+    steps: u64,
+    bc_s: f64,
+    /// Steps times the steps per episode of their section (what BC time scales with).
+    bc_weight: f64,
 }
 
 impl StepCosts {
@@ -71,27 +91,36 @@ impl StepCosts {
     /// Sum of wall time over sum of steps, per kind, over every finished cell under `results`
     /// (the hive partitions name the algorithm and variant; `timings.parquet` the phases).
     pub fn measure(results: &Path, measured_on: &str) -> Result<StepCosts, PipelineError> {
-        let mut sums: BTreeMap<CostKey, (f64, u64)> = BTreeMap::new();
+        let mut sums: BTreeMap<CostKey, Sums> = BTreeMap::new();
         for dir in finished_cells(results) {
             let (Some(algo), Some(variant)) = (partition(&dir, "algo"), partition(&dir, "variant"))
             else {
                 continue;
             };
-            for (phase, steps, wall_s) in read_timings(&dir.join("timings.parquet"))? {
+            for t in read_timings(&dir.join("timings.parquet"))? {
                 let entry = sums
-                    .entry(CostKey::new(&algo, &variant, &phase))
+                    .entry(CostKey::new(&algo, &variant, &t.phase))
                     .or_default();
-                entry.0 += wall_s;
-                entry.1 += steps;
+                entry.wall_s += t.wall_s;
+                entry.steps += t.steps;
+                if let Some(bc_s) = t.bc_s.filter(|_| t.episodes > 0) {
+                    entry.bc_s += bc_s;
+                    entry.bc_weight += t.steps as f64 * (t.steps as f64 / t.episodes as f64);
+                }
             }
         }
         let costs = sums
             .into_iter()
-            .filter(|(_, (_, steps))| *steps > 0)
-            .map(|(key, (wall_s, steps))| StepCost {
-                key,
-                seconds_per_step: wall_s / steps as f64,
-                steps,
+            .filter(|(_, s)| s.steps > 0)
+            .map(|(key, s)| {
+                let bc = (s.bc_s > 0.0 && s.bc_weight > 0.0).then(|| s.bc_s / s.bc_weight);
+                let bc_total = if bc.is_some() { s.bc_s } else { 0.0 };
+                StepCost {
+                    key,
+                    seconds_per_step: (s.wall_s - bc_total) / s.steps as f64,
+                    steps: s.steps,
+                    bc_seconds_per_step_per_episode_step: bc,
+                }
             })
             .collect();
         Ok(StepCosts {
@@ -117,11 +146,11 @@ impl StepCosts {
         }
     }
 
-    fn per_step(&self, key: &CostKey) -> Option<f64> {
-        self.costs
-            .iter()
-            .find(|c| &c.key == key)
-            .map(|c| c.seconds_per_step)
+    /// Seconds of `steps` environment steps of `key` on a section of `episode_steps` steps.
+    fn seconds(&self, key: &CostKey, steps: u64, episode_steps: u64) -> Option<f64> {
+        let c = self.costs.iter().find(|c| &c.key == key)?;
+        let bc = c.bc_seconds_per_step_per_episode_step.unwrap_or(0.0);
+        Some(steps as f64 * (c.seconds_per_step + bc * episode_steps as f64))
     }
 
     pub fn to_toml(&self) -> String {
@@ -161,8 +190,18 @@ fn partition(dir: &Path, key: &str) -> Option<String> {
     })
 }
 
-/// (phase, steps, wall_time_s) of each row of a cell's timings table.
-fn read_timings(path: &Path) -> Result<Vec<(String, u64, f64)>, PipelineError> {
+/// One row of a cell's timings table, as far as costs need it.
+struct TimingRow {
+    phase: String,
+    episodes: u64,
+    steps: u64,
+    wall_s: f64,
+    /// `bc_update_s` (schema 6 on; absent in older files).
+    bc_s: Option<f64>,
+}
+
+/// The rows of a cell's timings table.
+fn read_timings(path: &Path) -> Result<Vec<TimingRow>, PipelineError> {
     let bad = |problem: String| PipelineError::Run(format!("{}: {problem}", path.display()));
     let file = File::open(path).map_err(|e| bad(format!("cannot open: {e}")))?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(file)
@@ -177,19 +216,30 @@ fn read_timings(path: &Path) -> Result<Vec<(String, u64, f64)>, PipelineError> {
                 .ok_or_else(|| bad(format!("no column `{name}`")))
         };
         let phase = column("phase")?;
+        let episodes = column("episodes")?;
         let steps = column("steps")?;
         let wall = column("wall_time_s")?;
-        let (Some(phases), Some(steps), Some(wall)) = (
+        let (Some(phases), Some(episodes), Some(steps), Some(wall)) = (
             strings(phase.as_ref()),
+            episodes.as_any().downcast_ref::<UInt32Array>(),
             steps.as_any().downcast_ref::<UInt64Array>(),
             wall.as_any().downcast_ref::<Float64Array>(),
         ) else {
             return Err(bad(
-                "phase, steps or wall_time_s has an unexpected type".into()
+                "phase, episodes, steps or wall_time_s has an unexpected type".into(),
             ));
         };
+        let bc = batch
+            .column_by_name("bc_update_s")
+            .and_then(|c| c.as_any().downcast_ref::<Float64Array>().cloned());
         for (i, phase) in phases.into_iter().enumerate() {
-            rows.push((phase, steps.value(i), wall.value(i)));
+            rows.push(TimingRow {
+                phase,
+                episodes: u64::from(episodes.value(i)),
+                steps: steps.value(i),
+                wall_s: wall.value(i),
+                bc_s: bc.as_ref().map(|b| b.value(i)),
+            });
         }
     }
     Ok(rows)
@@ -255,14 +305,14 @@ pub fn project(
         }
         p.to_run += 1;
         let mut seconds = 0.0;
-        for (phase, steps) in cell_steps(plan, cell, &mut sources)? {
+        for (phase, steps, episode_steps) in cell_steps(plan, cell, &mut sources)? {
             let key = CostKey::new(
                 &cell.config.algo.to_string(),
                 cell.config.variant_name(),
                 phase,
             );
-            match costs.per_step(&key) {
-                Some(s) => seconds += s * steps as f64,
+            match costs.seconds(&key, steps, episode_steps) {
+                Some(s) => seconds += s,
                 None if steps > 0 => {
                     p.unknown
                         .insert(format!("{}/{}/{}", key.algo, key.variant, key.phase));
@@ -277,13 +327,14 @@ pub fn project(
     Ok(p)
 }
 
-/// (phase, environment steps) a cell takes. A transfer or robustness cell trains its source
+/// (phase, environment steps, steps per episode) a cell takes. A transfer or robustness cell
+/// trains its source
 /// only if no earlier cell of this projection did (a process trains each source once).
 fn cell_steps(
     plan: &Plan,
     cell: &Cell,
     trained_sources: &mut BTreeSet<String>,
-) -> Result<[(&'static str, u64); 2], PipelineError> {
+) -> Result<[(&'static str, u64, u64); 2], PipelineError> {
     let c = &cell.config;
     let steps_on = |id: &str| -> Result<u64, PipelineError> {
         let section = plan
@@ -303,13 +354,18 @@ fn cell_steps(
                 "{}/{}/{}/{}",
                 c.algo, training_section, c.seed, c.training_episodes
             )));
+    let training_steps = steps_on(training_section)?;
     let training = if trains {
-        u64::from(c.training_episodes) * steps_on(training_section)?
+        u64::from(c.training_episodes) * training_steps
     } else {
         0
     };
-    let execution = u64::from(c.execution_episodes) * steps_on(&c.section)?;
-    Ok([("training", training), ("execution", execution)])
+    let execution_steps = steps_on(&c.section)?;
+    let execution = u64::from(c.execution_episodes) * execution_steps;
+    Ok([
+        ("training", training, training_steps),
+        ("execution", execution, execution_steps),
+    ])
 }
 
 /// Greedy longest-processing-time schedule of `costs` onto `jobs` workers.
@@ -336,11 +392,33 @@ mod tests {
         for algo in ["sac", "ddpg"] {
             for variant in ["drl", "shield", "ssa"] {
                 for phase in ["training", "execution"] {
-                    let c = costs.per_step(&CostKey::new(algo, variant, phase));
+                    let c = costs.seconds(&CostKey::new(algo, variant, phase), 1, 100);
                     assert!(c.is_some_and(|s| s > 0.0), "{algo}/{variant}/{phase}");
                 }
             }
         }
+    }
+
+    #[test]
+    fn behaviour_cloning_costs_scale_with_the_sections_steps_per_episode() {
+        let key = CostKey::new("sac", "ssa", "training");
+        let costs = StepCosts {
+            measured_on: String::new(),
+            costs: vec![StepCost {
+                key: key.clone(),
+                seconds_per_step: 0.004,
+                steps: 1000,
+                bc_seconds_per_step_per_episode_step: Some(5e-5),
+            }],
+        };
+        let short = costs.seconds(&key, 1000, 60).unwrap();
+        let long = costs.seconds(&key, 1000, 240).unwrap();
+        assert!((short - 1000.0 * (0.004 + 5e-5 * 60.0)).abs() < 1e-9);
+        assert!((long - 1000.0 * (0.004 + 5e-5 * 240.0)).abs() < 1e-9);
+        // A calibration without the split keeps its per-step figure whatever the section.
+        let mut old = costs.clone();
+        old.costs[0].bc_seconds_per_step_per_episode_step = None;
+        assert_eq!(old.seconds(&key, 1000, 60), old.seconds(&key, 1000, 240));
     }
 
     #[test]
