@@ -22,6 +22,7 @@ use ssa_drl::agents::{Agent, Ddpg, DdpgConfig, Sac, SacConfig};
 use ssa_drl::shield::{Shield, ShieldConfig};
 use ssa_drl::sim::env::{EnvConfig, TrainEnv};
 use ssa_drl::sim::line::Line;
+use ssa_drl::ssa::additional_actor::{ImitationConfig, ImitationSettings};
 use ssa_drl::ssa::training::TrainingConfig;
 use ssa_drl::ssa::{run, PolicyKind, SsaConfig, SsaRun, Variant};
 
@@ -65,6 +66,17 @@ fn train(section: &str, algo: &str, variant: Variant) -> SsaRun {
 }
 
 fn train_seed(section: &str, algo: &str, variant: Variant, seed: u64, execution: u32) -> SsaRun {
+    train_with(section, algo, variant, seed, execution, false)
+}
+
+fn train_with(
+    section: &str,
+    algo: &str,
+    variant: Variant,
+    seed: u64,
+    execution: u32,
+    fresh_episode_check: bool,
+) -> SsaRun {
     let line = Line::shipped();
     let env = TrainEnv::new(
         line.section(section).unwrap(),
@@ -85,6 +97,11 @@ fn train_seed(section: &str, algo: &str, variant: Variant, seed: u64, execution:
         },
         execution_episodes: execution,
         imitation_hidden: vec![64],
+        imitation: ImitationConfig::new(&ImitationSettings {
+            fresh_episode_check,
+            ..ImitationSettings::default()
+        })
+        .unwrap(),
         ..SsaConfig::default()
     };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -189,7 +206,8 @@ fn ssa_protects_at_most_70_percent_of_shield_over_six_seeds() {
             let (mut shield, mut ssa, mut on_time) = (0u32, 0u32, 0usize);
             for seed in CLAIM_SEEDS {
                 let sh = train_seed(section, algo, Variant::Shield, seed, 1);
-                let ss = train_seed(section, algo, Variant::Ssa, seed, 1);
+                let fresh = knob("SSA_DRL_EVIDENCE_FRESH_EPISODE", false);
+                let ss = train_with(section, algo, Variant::Ssa, seed, 1, fresh);
                 let time_s = ss.execution[0].summary.running_time_s;
                 assert!(
                     ss.execution[0].summary.stopped,
@@ -254,4 +272,43 @@ fn a_run_is_determined_by_its_seeds() {
     };
     assert_eq!(key(&a), key(&b));
     assert_eq!(a.imitation_deployed, b.imitation_deployed);
+}
+
+/// The fresh-episode confirmation runs only where the check passed, vetoes mu-hat exactly when
+/// its own noise-free episode needs more protects than the actor's (or does not finish), and
+/// the execution it then runs is that fresh episode (both deterministic).
+#[test]
+fn the_fresh_episode_check_confirms_or_vetoes_mu_hat_on_its_own_episode() {
+    let mut outcomes = Vec::new();
+    for (section, algo) in [("up-4", "ddpg"), ("down-4", "sac")] {
+        let plain = train_with(section, algo, Variant::Ssa, SEED, 1, false);
+        let r = train_with(section, algo, Variant::Ssa, SEED, 1, true);
+        // The confirmation comes after training: training is the same episode for episode.
+        assert_eq!(plain.training.len(), r.training.len());
+        for (a, b) in plain.training.iter().zip(&r.training) {
+            assert_eq!((a.summary, a.protects), (b.summary, b.protects));
+        }
+        let passed = r.imitation.as_ref().is_some_and(|c| c.deploy);
+        assert_eq!(r.fresh_episode.is_some(), passed, "{section} {algo}");
+        if let Some(f) = r.fresh_episode {
+            assert_eq!(
+                f.deploy,
+                f.mu_hat_stopped && f.mu_hat_protects <= f.actor_protects
+            );
+            assert_eq!(r.imitation_deployed, f.deploy);
+            let executed = &r.execution[0];
+            let expected = if f.deploy {
+                f.mu_hat_protects
+            } else {
+                f.actor_protects
+            };
+            assert_eq!(executed.protects, expected, "{section} {algo}: {f:?}");
+            outcomes.push(format!("{section} {algo}: {f:?}"));
+        }
+    }
+    eprintln!("{outcomes:#?}");
+    assert!(
+        !outcomes.is_empty(),
+        "the check passed on no cell: nothing was confirmed"
+    );
 }

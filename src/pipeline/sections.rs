@@ -330,6 +330,10 @@ pub struct TrainingSettings {
     pub backend: String,
 }
 
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
 fn is_default_backend(name: &String) -> bool {
     name == Backend::Ndarray.as_str()
 }
@@ -421,6 +425,11 @@ pub struct SsaSettings {
     pub deploy_min_trajectories: i64,
     /// Gradient steps of mu-hat on each sampled B-hat (Algorithm 2's "many updates").
     pub bc_updates: i64,
+    /// Confirm a passed deployment check on one fresh noise-free episode of mu-hat and of the
+    /// actor (mu-hat is deployed only with at most the actor's protects). Written into the
+    /// canonical TOML only when set, so the default leaves existing cell keys as they were.
+    #[serde(skip_serializing_if = "is_false")]
+    pub deploy_fresh_episode: bool,
     /// Also store a rejected action as a terminal transition (`shield` and `ssa` variants).
     pub store_rejected: bool,
 }
@@ -458,6 +467,7 @@ impl Default for SsaSettings {
             deploy_rule: im.deploy_rule,
             deploy_min_trajectories: i64::from(im.deploy_min_trajectories),
             bc_updates: i64::from(im.updates),
+            deploy_fresh_episode: im.fresh_episode_check,
             store_rejected: s.store_rejected,
         }
     }
@@ -515,6 +525,7 @@ impl SsaSettings {
                 1,
             )?,
             updates: count("ssa.bc_updates", self.bc_updates, 1)?,
+            fresh_episode_check: self.deploy_fresh_episode,
         };
         let imitation = ImitationConfig::new(&imitation).map_err(|e| {
             let crate::ssa::additional_actor::ImitationError::Config { key, problem: p } = e;

@@ -184,6 +184,12 @@ pub struct ImitationSettings {
     /// Gradient steps on each sampled `B-hat` (Algorithm 2: "for many updates"; no published
     /// value).
     pub updates: u32,
+    /// Confirm a passed deployment check out of sample: at the end of training, one fresh
+    /// noise-free episode of mu-hat and one of the actor, both behind the shield and the tree
+    /// as in execution; mu-hat is deployed only if its episode finishes with at most the
+    /// actor's protect count. The check alone scores mu-hat on the D-hat trajectories it was
+    /// trained on.
+    pub fresh_episode_check: bool,
 }
 
 impl Default for ImitationSettings {
@@ -196,6 +202,7 @@ impl Default for ImitationSettings {
             deploy_rule: DeployRule::BeatsActor,
             deploy_min_trajectories: 10,
             updates: UPDATES,
+            fresh_episode_check: false,
         }
     }
 }
@@ -216,6 +223,7 @@ pub struct ImitationConfig {
     deploy_rule: DeployRule,
     deploy_min_trajectories: usize,
     updates: usize,
+    fresh_episode_check: bool,
 }
 
 impl ImitationConfig {
@@ -254,6 +262,7 @@ impl ImitationConfig {
             deploy_rule: s.deploy_rule,
             deploy_min_trajectories: s.deploy_min_trajectories as usize,
             updates: s.updates as usize,
+            fresh_episode_check: s.fresh_episode_check,
         })
     }
 
@@ -280,6 +289,11 @@ impl ImitationConfig {
 
     pub fn deploy_min_trajectories(&self) -> usize {
         self.deploy_min_trajectories
+    }
+
+    /// Whether a passed check is confirmed on fresh episodes (see [`ImitationSettings`]).
+    pub fn fresh_episode_check(&self) -> bool {
+        self.fresh_episode_check
     }
 
     /// mu-hat's learning rate for an actor trained at `actor_lr`.

@@ -523,6 +523,8 @@ pub struct SsaRun {
     /// `ssa`: the deployment check at the end of training (mu-hat's imitation error on each
     /// trajectory of D-hat); `None` for the other variants.
     pub imitation: Option<DeploymentCheck>,
+    /// `ssa` with `fresh_episode_check`, where the check passed: its out-of-sample confirmation.
+    pub fresh_episode: Option<FreshEpisodeCheck>,
     pub training_wall_s: f64,
     pub execution_wall_s: f64,
     /// Where the training and execution wall times went.
@@ -799,7 +801,18 @@ pub fn run(
         last_check
             .unwrap_or_else(|| check_deployment(&mut mu_hat, &*agent, &d_hat, &config.imitation))
     });
-    let imitation_deployed = imitation.as_ref().is_some_and(|c| c.deploy);
+    let tree = execution_search(&config.search);
+    let fresh_episode = match &imitation {
+        Some(check) if check.deploy && config.imitation.fresh_episode_check() => {
+            let check_start = Instant::now();
+            let fresh = fresh_episode_check(&mut lp, &mu_hat, &*agent, &tree)?;
+            PhaseTimes::lap(&mut phases.deployment_check_s, check_start);
+            Some(fresh)
+        }
+        _ => None,
+    };
+    let imitation_deployed = imitation.as_ref().is_some_and(|c| c.deploy)
+        && fresh_episode.as_ref().is_none_or(|f| f.deploy);
     let start = Instant::now();
     let mut deployed = DeployedProposer {
         policy: if imitation_deployed {
@@ -810,7 +823,6 @@ pub fn run(
         norm: lp.norm,
         cache: MlpCache::new(),
     };
-    let tree = execution_search(&config.search);
     let proposal = |d: &DeployedProposer, obs: &[f32]| d.act(obs);
     let (execution, execution_phases) = execute_episodes(
         &mut lp,
@@ -827,10 +839,56 @@ pub fn run(
         imitation_deployed,
         mu_hat: mu_hat.net,
         imitation,
+        fresh_episode,
         training_wall_s,
         execution_wall_s: start.elapsed().as_secs_f64(),
         training_phases: phases,
         execution_phases,
+    })
+}
+
+/// The out-of-sample confirmation of a passed deployment check
+/// ([`ImitationSettings::fresh_episode_check`]): one fresh noise-free episode of each candidate
+/// behind the shield and the tree, as execution runs it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FreshEpisodeCheck {
+    pub mu_hat_protects: u32,
+    pub actor_protects: u32,
+    pub mu_hat_stopped: bool,
+    /// mu-hat's episode finished with at most the actor's protects.
+    pub deploy: bool,
+}
+
+fn fresh_episode_check(
+    lp: &mut Loop,
+    mu_hat: &MlpActor,
+    agent: &dyn Agent,
+    tree: &SearchConfig,
+) -> Result<FreshEpisodeCheck, SsaError> {
+    let proposal = |d: &DeployedProposer, obs: &[f32]| d.act(obs);
+    let mut episode = |policy| -> Result<EpisodeResult, SsaError> {
+        let mut candidate = DeployedProposer {
+            policy,
+            norm: lp.norm,
+            cache: MlpCache::new(),
+        };
+        execute(
+            lp,
+            &mut candidate,
+            tree,
+            0,
+            &proposal,
+            &mut PhaseTimes::default(),
+        )
+    };
+    let mu = episode(DeployedPolicy::MuHat(&mu_hat.net))?;
+    let actor = episode(DeployedPolicy::Actor(agent))?;
+    let mu_hat_stopped = mu.summary.stopped && !mu.summary.truncated;
+    Ok(FreshEpisodeCheck {
+        mu_hat_protects: mu.protects,
+        actor_protects: actor.protects,
+        mu_hat_stopped,
+        deploy: mu_hat_stopped && mu.protects <= actor.protects,
     })
 }
 
