@@ -99,6 +99,7 @@ fn train_with(
         imitation_hidden: vec![64],
         imitation: ImitationConfig::new(&ImitationSettings {
             fresh_episode_check,
+            every_agent_updates: knob("SSA_DRL_EVIDENCE_BC_EVERY", 1),
             ..ImitationSettings::default()
         })
         .unwrap(),

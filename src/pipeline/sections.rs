@@ -330,6 +330,10 @@ pub struct TrainingSettings {
     pub backend: String,
 }
 
+fn is_one(n: &i64) -> bool {
+    *n == 1
+}
+
 fn is_false(b: &bool) -> bool {
     !*b
 }
@@ -425,6 +429,11 @@ pub struct SsaSettings {
     pub deploy_min_trajectories: i64,
     /// Gradient steps of mu-hat on each sampled B-hat (Algorithm 2's "many updates").
     pub bc_updates: i64,
+    /// One behaviour-cloning update of mu-hat every this many agent updates (1: with each).
+    /// Written into the canonical TOML only when not 1, so the default leaves cell keys as
+    /// they were.
+    #[serde(skip_serializing_if = "is_one")]
+    pub bc_every_agent_updates: i64,
     /// Confirm a passed deployment check on one fresh noise-free episode of mu-hat and of the
     /// actor (mu-hat is deployed only with at most the actor's protects). Written into the
     /// canonical TOML only when set, so the default leaves existing cell keys as they were.
@@ -467,6 +476,7 @@ impl Default for SsaSettings {
             deploy_rule: im.deploy_rule,
             deploy_min_trajectories: i64::from(im.deploy_min_trajectories),
             bc_updates: i64::from(im.updates),
+            bc_every_agent_updates: i64::from(im.every_agent_updates),
             deploy_fresh_episode: im.fresh_episode_check,
             store_rejected: s.store_rejected,
         }
@@ -525,6 +535,11 @@ impl SsaSettings {
                 1,
             )?,
             updates: count("ssa.bc_updates", self.bc_updates, 1)?,
+            every_agent_updates: count(
+                "ssa.bc_every_agent_updates",
+                self.bc_every_agent_updates,
+                1,
+            )?,
             fresh_episode_check: self.deploy_fresh_episode,
         };
         let imitation = ImitationConfig::new(&imitation).map_err(|e| {
@@ -535,6 +550,7 @@ impl SsaSettings {
                 "deploy_min_trajectories" => "ssa.deploy_min_trajectories",
                 "lr_factor" => "ssa.actor_lr_factor",
                 "updates" => "ssa.bc_updates",
+                "every_agent_updates" => "ssa.bc_every_agent_updates",
                 _ => "ssa.epsilon_hat",
             };
             problem(key, format!("{p} (best_trajectories is N-hat)"))

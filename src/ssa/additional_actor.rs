@@ -184,6 +184,16 @@ pub struct ImitationSettings {
     /// Gradient steps on each sampled `B-hat` (Algorithm 2: "for many updates"; no published
     /// value).
     pub updates: u32,
+    /// How often mu-hat is updated: one behaviour-cloning update every this many agent updates
+    /// (Algorithm 2 gives the additional network its own "if update" with no schedule; 1 = with
+    /// every agent update). Its batches are whole trajectories, so on long sections these
+    /// updates are most of an SSA cell's time (SSA-DDPG on up-2 at the paper's budget: 912 of
+    /// 1,282 s). Fewer cost mu-hat's quality: in `tests/ssa_evidence.rs`'s claim test (up-4,
+    /// down-4, seeds 1-6, `SSA_DRL_EVIDENCE_BC_EVERY`) every 2nd update raised SSA's summed
+    /// execution protects from 11/13 to 19/22 (SAC) and 11/10 to 17/19 (DDPG), and every 12th
+    /// (about once per episode) left mu-hat undeployed on 10 of 12 SAC cells; so the default
+    /// stays 1.
+    pub every_agent_updates: u32,
     /// Confirm a passed deployment check out of sample: at the end of training, one fresh
     /// noise-free episode of mu-hat and one of the actor, both behind the shield and the tree
     /// as in execution; mu-hat is deployed only if its episode finishes with at most the
@@ -202,6 +212,7 @@ impl Default for ImitationSettings {
             deploy_rule: DeployRule::BeatsActor,
             deploy_min_trajectories: 10,
             updates: UPDATES,
+            every_agent_updates: 1,
             fresh_episode_check: false,
         }
     }
@@ -223,6 +234,7 @@ pub struct ImitationConfig {
     deploy_rule: DeployRule,
     deploy_min_trajectories: usize,
     updates: usize,
+    every_agent_updates: u64,
     fresh_episode_check: bool,
 }
 
@@ -254,6 +266,9 @@ impl ImitationConfig {
         if s.updates == 0 {
             return bad("updates", "must be at least 1".into());
         }
+        if s.every_agent_updates == 0 {
+            return bad("every_agent_updates", "must be at least 1".into());
+        }
         Ok(ImitationConfig {
             capacity: s.capacity as usize,
             batch_trajectories: s.batch_trajectories as usize,
@@ -262,6 +277,7 @@ impl ImitationConfig {
             deploy_rule: s.deploy_rule,
             deploy_min_trajectories: s.deploy_min_trajectories as usize,
             updates: s.updates as usize,
+            every_agent_updates: u64::from(s.every_agent_updates),
             fresh_episode_check: s.fresh_episode_check,
         })
     }
@@ -289,6 +305,11 @@ impl ImitationConfig {
 
     pub fn deploy_min_trajectories(&self) -> usize {
         self.deploy_min_trajectories
+    }
+
+    /// Whether mu-hat is updated after the `n`-th agent update (counted from 1).
+    pub fn updates_after(&self, n: u64) -> bool {
+        n.is_multiple_of(self.every_agent_updates)
     }
 
     /// Whether a passed check is confirmed on fresh episodes (see [`ImitationSettings`]).

@@ -767,7 +767,7 @@ pub fn run(
                 learning.add(&agent.update());
                 lap = PhaseTimes::lap(&mut phases.agent_update_s, lap);
                 phases.agent_updates += 1;
-                if variant == Variant::Ssa {
+                if variant == Variant::Ssa && config.imitation.updates_after(phases.agent_updates) {
                     bc_update(&mut mu_hat, &d_hat, &config.imitation, actor_lr, lp.rng);
                     PhaseTimes::lap(&mut phases.bc_update_s, lap);
                     phases.bc_updates += 1;
