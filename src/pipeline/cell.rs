@@ -265,6 +265,17 @@ pub fn decide(cell: &Cell, dir: &Path, rerun: Rerun) -> Decision {
     }
 }
 
+/// The value of hive partition `key=` in a cell folder's path (absolute or relative).
+pub(super) fn partition(dir: &Path, key: &str) -> Option<String> {
+    let prefix = format!("{key}=");
+    dir.components().find_map(|c| {
+        c.as_os_str()
+            .to_str()
+            .and_then(|s| s.strip_prefix(&prefix))
+            .map(str::to_string)
+    })
+}
+
 fn success_key(dir: &Path) -> Option<String> {
     std::fs::read_to_string(dir.join(SUCCESS_FILE))
         .ok()

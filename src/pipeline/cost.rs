@@ -17,15 +17,15 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use arrow_array::types::Int32Type;
-use arrow_array::{Array, DictionaryArray, Float64Array, StringArray, UInt32Array, UInt64Array};
+use arrow_array::{Array, Float64Array, UInt32Array, UInt64Array};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde::{Deserialize, Serialize};
 
-use super::cell::{Cell, Decision, SUCCESS_FILE};
+use super::cell::{partition, Cell, Decision, SUCCESS_FILE};
 use super::spec::Plan;
 use super::vocabulary::{Algo, Experiment};
 use super::PipelineError;
+use crate::results::strings;
 use crate::sim::env::TrainEnv;
 
 /// The shipped calibration (`pipelines/calibration/step-costs.toml`).
@@ -179,17 +179,6 @@ fn finished_cells(root: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// The value of hive partition `key=` in `dir`'s path.
-fn partition(dir: &Path, key: &str) -> Option<String> {
-    let prefix = format!("{key}=");
-    dir.components().find_map(|c| {
-        c.as_os_str()
-            .to_str()
-            .and_then(|s| s.strip_prefix(&prefix))
-            .map(str::to_string)
-    })
-}
-
 /// One row of a cell's timings table, as far as costs need it.
 struct TimingRow {
     phase: String,
@@ -243,28 +232,6 @@ fn read_timings(path: &Path) -> Result<Vec<TimingRow>, PipelineError> {
         }
     }
     Ok(rows)
-}
-
-/// A string column, plain or dictionary-encoded (how `tables` writes low-cardinality columns).
-fn strings(column: &dyn Array) -> Option<Vec<String>> {
-    if let Some(plain) = column.as_any().downcast_ref::<StringArray>() {
-        return Some(
-            plain
-                .iter()
-                .map(|v| v.unwrap_or_default().to_string())
-                .collect(),
-        );
-    }
-    let dict = column
-        .as_any()
-        .downcast_ref::<DictionaryArray<Int32Type>>()?;
-    let values = dict.values().as_any().downcast_ref::<StringArray>()?;
-    Some(
-        dict.keys()
-            .iter()
-            .map(|k| k.map_or_else(String::new, |k| values.value(k as usize).to_string()))
-            .collect(),
-    )
 }
 
 /// The work a plan has left, in seconds of one worker.

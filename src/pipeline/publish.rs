@@ -17,14 +17,13 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use arrow_array::types::Int32Type;
-use arrow_array::{Array, BooleanArray, DictionaryArray, StringArray};
+use arrow_array::{Array, BooleanArray};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use super::cell::{CellState, Status, RESULTS_MODEL_VERSION, STATE_FILE, SUCCESS_FILE};
+use super::cell::{partition, CellState, Status, RESULTS_MODEL_VERSION, STATE_FILE, SUCCESS_FILE};
 use super::error::PipelineError;
 use super::saved_model::MODEL_FILE;
-use crate::results::{write_bytes_atomic, write_parquet_atomic};
+use crate::results::{strings, write_bytes_atomic, write_parquet_atomic};
 
 /// Tables copied whole.
 const WHOLE: [&str; 2] = ["episodes.parquet", "timings.parquet"];
@@ -187,19 +186,8 @@ fn without_training_rows(from: &Path, to: &Path) -> Result<u64, PipelineError> {
 
 /// `phase != "training"` per row of a plain or dictionary-encoded string column.
 fn not_training(phase: &dyn Array) -> Option<BooleanArray> {
-    if let Some(plain) = phase.as_any().downcast_ref::<StringArray>() {
-        return Some(plain.iter().map(|v| Some(v != Some("training"))).collect());
-    }
-    let dict = phase
-        .as_any()
-        .downcast_ref::<DictionaryArray<Int32Type>>()?;
-    let values = dict.values().as_any().downcast_ref::<StringArray>()?;
-    Some(
-        dict.keys()
-            .iter()
-            .map(|k| Some(k.is_none_or(|k| values.value(k as usize) != "training")))
-            .collect(),
-    )
+    let phases = strings(phase)?;
+    Some(phases.iter().map(|p| Some(p != "training")).collect())
 }
 
 /// The folders under `dir` that hold a `_cell.toml`, in name order.
@@ -254,17 +242,6 @@ fn refuse_other_results_models(to: &Path) -> Result<(), PipelineError> {
     Ok(())
 }
 
-/// The value of hive partition `key=` in a relative cell path.
-fn partition(rel: &Path, key: &str) -> Option<String> {
-    let prefix = format!("{key}=");
-    rel.components().find_map(|c| {
-        c.as_os_str()
-            .to_str()
-            .and_then(|s| s.strip_prefix(&prefix))
-            .map(str::to_string)
-    })
-}
-
 fn same_file(a: &Path, b: &Path) -> bool {
     matches!((fs::read(a), fs::read(b)), (Ok(x), Ok(y)) if x == y)
 }
@@ -290,6 +267,8 @@ fn remove_if_present(path: &Path) -> Result<(), PipelineError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use arrow_array::types::Int32Type;
+    use arrow_array::{DictionaryArray, StringArray};
 
     #[test]
     fn models_are_kept_for_the_chosen_sections_and_seed_of_the_basic_experiment() {

@@ -12,8 +12,8 @@ use std::sync::Arc;
 
 use arrow_array::types::Int32Type;
 use arrow_array::{
-    ArrayRef, BooleanArray, DictionaryArray, Float64Array, RecordBatch, StringArray, UInt32Array,
-    UInt64Array,
+    Array, ArrayRef, BooleanArray, DictionaryArray, Float64Array, RecordBatch, StringArray,
+    UInt32Array, UInt64Array,
 };
 use arrow_schema::{Field, Schema};
 use parquet::arrow::ArrowWriter;
@@ -106,6 +106,29 @@ impl Columns {
             }
         })
     }
+}
+
+/// A string column's values, plain or dictionary-encoded (how the tables write low-cardinality
+/// columns); `None` for another type. Nulls read as "".
+pub fn strings(column: &dyn Array) -> Option<Vec<String>> {
+    if let Some(plain) = column.as_any().downcast_ref::<StringArray>() {
+        return Some(
+            plain
+                .iter()
+                .map(|v| v.unwrap_or_default().to_string())
+                .collect(),
+        );
+    }
+    let dict = column
+        .as_any()
+        .downcast_ref::<DictionaryArray<Int32Type>>()?;
+    let values = dict.values().as_any().downcast_ref::<StringArray>()?;
+    Some(
+        dict.keys()
+            .iter()
+            .map(|k| k.map_or_else(String::new, |k| values.value(k as usize).to_string()))
+            .collect(),
+    )
 }
 
 /// Writes `batch` to `path` atomically, with `metadata` as the file's key-value metadata.

@@ -739,18 +739,26 @@ pub fn speed_profiles(data: &Results) -> Result<Figure, ReportError> {
     Ok(Ok((panels, 2)))
 }
 
-/// `fig:uprewardcurve`: training returns per section, moving average (window 8) per seed, then
-/// mean ± std over seeds, one curve and band per algorithm variant (SSA vs Shield vs DRL).
-pub fn reward_curves(data: &Results) -> Result<Figure, ReportError> {
+/// The basic experiment's training episodes, or why there are none.
+fn basic_training(data: &Results) -> Result<Result<DataFrame, String>, ReportError> {
     let Some(episodes) = &data.episodes else {
         return Ok(Err("no episodes table".into()));
     };
     let training = filter_eq(episodes, &[("experiment", "basic"), ("phase", "training")])?;
-    if training.height() == 0 {
-        return Ok(Err(
-            "no training episodes in the basic experiment (fixed policies only)".into(),
-        ));
-    }
+    Ok(if training.height() == 0 {
+        Err("no training episodes in the basic experiment (fixed policies only)".into())
+    } else {
+        Ok(training)
+    })
+}
+
+/// `fig:uprewardcurve`: training returns per section, moving average (window 8) per seed, then
+/// mean ± std over seeds, one curve and band per algorithm variant (SSA vs Shield vs DRL).
+pub fn reward_curves(data: &Results) -> Result<Figure, ReportError> {
+    let training = match basic_training(data)? {
+        Ok(t) => t,
+        Err(why) => return Ok(Err(why)),
+    };
     let variants = labelled_variants(&training);
     let mut panels = Vec::new();
     for section in sections(&training) {
@@ -838,15 +846,10 @@ const LEARNING_QUANTITIES: [(&str, &str); 4] = [
 /// protect times, each the mean of a block of [`learning_block`] episodes per seed, then mean ±
 /// std over seeds, plotted at the block's middle episode; one curve per algorithm variant.
 pub fn learning_curves(data: &Results) -> Result<Figure, ReportError> {
-    let Some(episodes) = &data.episodes else {
-        return Ok(Err("no episodes table".into()));
+    let training = match basic_training(data)? {
+        Ok(t) => t,
+        Err(why) => return Ok(Err(why)),
     };
-    let training = filter_eq(episodes, &[("experiment", "basic"), ("phase", "training")])?;
-    if training.height() == 0 {
-        return Ok(Err(
-            "no training episodes in the basic experiment (fixed policies only)".into(),
-        ));
-    }
     let variants = labelled_variants(&training);
     let longest = f64s(&training, "episode")
         .unwrap_or_default()
