@@ -6,6 +6,7 @@
 //! The modules follow the paper's framework figure (`fig:framework`), lowest layer first; a module
 //! imports only the ones above it in this list (`tests/layers.rs` checks it):
 //! - [`toml_path`]: which key a TOML error is about (for the line and pipeline parsers);
+//! - [`settings`]: a settings problem named by its dotted key, and the checks of written values;
 //! - [`sim`]: the line, the train and the distance-stepped MDP (section III.E);
 //! - [`fixtures`]: deterministic action streams and the searching tree's largest case, shared
 //!   by audits, tests and benchmarks;
@@ -21,6 +22,8 @@
 //! See ARCHITECTURE.md for the map and the invariants.
 
 pub mod toml_path;
+
+pub mod settings;
 
 pub mod sim;
 

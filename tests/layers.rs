@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 /// Lowest layer first; a module may import only modules before it.
 const LAYERS: &[&str] = &[
     "toml_path",
+    "settings",
     "sim",
     "fixtures",
     "nn",

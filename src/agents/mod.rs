@@ -17,6 +17,7 @@ pub mod ddpg;
 pub mod noise;
 pub mod replay;
 pub mod sac;
+pub mod settings;
 
 use ndarray::{Array1, ArrayView2};
 

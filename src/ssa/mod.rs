@@ -49,6 +49,7 @@ use crate::ssa::training::{ObsNormalizer, TrainingConfig, TrainingError, OBS_DIM
 pub mod additional_actor;
 pub mod deployed;
 pub mod searching_tree;
+pub mod settings;
 pub mod training;
 
 impl SafetyOracle for Shield {
@@ -848,7 +849,7 @@ pub fn run(
 }
 
 /// The out-of-sample confirmation of a passed deployment check
-/// ([`ImitationSettings::fresh_episode_check`]): one fresh noise-free episode of each candidate
+/// ([`additional_actor::ImitationSettings::fresh_episode_check`]): one fresh noise-free episode of each candidate
 /// behind the shield and the tree, as execution runs it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FreshEpisodeCheck {
