@@ -113,6 +113,9 @@ pub fn report(results: &Path, line: &Line, mut options: Options) -> anyhow::Resu
     if swept.is_empty() {
         return report_one(&data, line, options);
     }
+    // An earlier unswept report of this tree would otherwise stay beside the per-value ones.
+    ssa_drl_report::remove_previous(&options.tables_dir)?;
+    ssa_drl_report::remove_previous(&options.figures_dir)?;
     let keys: Vec<&str> = swept.iter().map(|(k, _)| k.as_str()).collect();
     println!(
         "note: the results sweep {}: one report per combination of values",

@@ -121,10 +121,63 @@ pub fn report(results: &Path, options: &Options) -> Result<Summary, ReportError>
     report_loaded(&Results::load(results)?, options)
 }
 
+/// The list of files a report wrote into a folder, so the next report there can remove those it
+/// no longer writes (a figure now skipped, the unswept report of a run that is now swept).
+pub const MANIFEST: &str = "_report.txt";
+
+/// Removes the files an earlier report listed in `dir`'s [`MANIFEST`], and the manifest.
+pub fn remove_previous(dir: &Path) -> Result<(), ReportError> {
+    let manifest = dir.join(MANIFEST);
+    let Ok(text) = std::fs::read_to_string(&manifest) else {
+        return Ok(());
+    };
+    for name in text.lines().filter(|l| !l.is_empty() && !l.contains("..")) {
+        remove_file_if_present(&dir.join(name))?;
+    }
+    remove_file_if_present(&manifest)
+}
+
+fn remove_file_if_present(path: &Path) -> Result<(), ReportError> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(ReportError::Io {
+            file: path.to_path_buf(),
+            action: "removing a file of an earlier report",
+            source: e,
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Writes each folder's [`MANIFEST`]: the names of the files of `written` directly in it.
+fn write_manifests(dirs: &[&Path], written: &[PathBuf]) -> Result<(), ReportError> {
+    let mut seen = Vec::new();
+    for &dir in dirs {
+        if seen.contains(&dir) {
+            continue;
+        }
+        seen.push(dir);
+        let mut names: Vec<String> = written
+            .iter()
+            .filter(|f| f.parent() == Some(dir))
+            .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect();
+        names.sort();
+        let manifest = dir.join(MANIFEST);
+        std::fs::write(&manifest, names.join("\n") + "\n").map_err(|source| ReportError::Io {
+            file: manifest.clone(),
+            action: "writing the report's file list",
+            source,
+        })?;
+    }
+    Ok(())
+}
+
 /// [`report`] of results already loaded (a caller that first asked for [`optimum_targets`]).
 pub fn report_loaded(data: &Results, options: &Options) -> Result<Summary, ReportError> {
     table::remove_leftovers(&options.tables_dir)?;
     table::remove_leftovers(&options.figures_dir)?;
+    remove_previous(&options.tables_dir)?;
+    remove_previous(&options.figures_dir)?;
     let mut summary = Summary::default();
     let mut record = |name: &str, outcome: Outcome| match outcome {
         Outcome::Written(files) => summary.written.extend(files),
@@ -139,5 +192,9 @@ pub fn report_loaded(data: &Results, options: &Options) -> Result<Summary, Repor
     for (name, outcome) in figures::draw_all(data, &options.figures_dir)? {
         record(name, outcome);
     }
+    write_manifests(
+        &[&options.tables_dir, &options.figures_dir],
+        &summary.written,
+    )?;
     Ok(summary)
 }

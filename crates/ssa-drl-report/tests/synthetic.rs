@@ -542,3 +542,25 @@ fn a_swept_tree_lists_its_sweep_keys_and_loads_one_value_at_a_time() {
         .iter()
         .all(|c| c.get("training_reward_scale").is_none_or(|v| v == "0.01")));
 }
+
+#[test]
+fn a_report_removes_what_an_earlier_one_wrote_and_no_longer_writes() {
+    let dir = temp_dir("manifest");
+    let root = dir.join("results").join("manifest");
+    cell("basic", "flat-out", "none", "up-1", 1).write(&root, 0, false);
+    let options = Options::for_results(&root);
+    report(&root, &options).unwrap();
+    let manifest = options.figures_dir.join(ssa_drl_report::MANIFEST);
+    let listed = fs::read_to_string(&manifest).unwrap();
+    assert!(listed.lines().any(|l| l == "speedprofile.png"), "{listed}");
+    // A figure an earlier report wrote, which this one does not.
+    let stale = options.figures_dir.join("robustness.png");
+    fs::write(&stale, b"old").unwrap();
+    fs::write(&manifest, format!("{listed}robustness.png\n")).unwrap();
+    let untracked = options.figures_dir.join("notes.txt");
+    fs::write(&untracked, b"mine").unwrap();
+    report(&root, &options).unwrap();
+    assert!(!stale.exists(), "the stale figure is gone");
+    assert!(untracked.exists(), "a file no report listed stays");
+    assert!(options.figures_dir.join("speedprofile.png").exists());
+}
