@@ -162,6 +162,10 @@ fn write_manifests(dirs: &[&Path], written: &[PathBuf]) -> Result<(), ReportErro
             .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
             .collect();
         names.sort();
+        if names.is_empty() {
+            // Nothing written there (every artefact of that folder skipped): nothing to list.
+            continue;
+        }
         let manifest = dir.join(MANIFEST);
         std::fs::write(&manifest, names.join("\n") + "\n").map_err(|source| ReportError::Io {
             file: manifest.clone(),
