@@ -288,10 +288,21 @@ impl TrainEnv {
                 ),
             ));
         }
-        if !(config.speed_floor_kmh.is_finite() && config.speed_floor_kmh > 0.0) {
+        // A train held at the floor must be legal everywhere on the route, or no run is safe.
+        let lowest_limit_kmh = section
+            .speed_limit_kmh
+            .pieces(0.0, section.length_m)
+            .into_iter()
+            .map(|(_, _, limit)| limit)
+            .fold(f64::INFINITY, f64::min);
+        let floor = config.speed_floor_kmh;
+        if !(floor.is_finite() && floor > 0.0 && floor < lowest_limit_kmh) {
             return Err(err(
                 "speed_floor_kmh",
-                format!("{} must be a positive speed", config.speed_floor_kmh),
+                format!(
+                    "{floor} must be a positive speed below the section's lowest speed limit \
+                     {lowest_limit_kmh} km/h"
+                ),
             ));
         }
         if !(config.creep_speed_kmh.is_finite() && config.creep_speed_kmh >= 0.0) {
@@ -744,6 +755,13 @@ mod tests {
             (
                 EnvConfig {
                     speed_floor_kmh: 0.0,
+                    ..EnvConfig::default()
+                },
+                "speed_floor_kmh",
+            ),
+            (
+                EnvConfig {
+                    speed_floor_kmh: 1e300,
                     ..EnvConfig::default()
                 },
                 "speed_floor_kmh",
