@@ -15,6 +15,7 @@
 //! - [`baselines`]: fixed policies and the optimal-control DP;
 //! - [`agents`]: DDPG and SAC (sections II.C and III.C, `table2`);
 //! - [`ssa`]: Algorithm 2, with the searching tree (Algorithm 1) and the additional actor;
+//! - [`controller`]: one trained cell's policy, shield and tree as a deployable runtime;
 //! - [`results`]: the Parquet tables and the only writer of result files;
 //! - [`pipeline`]: declarative experiments fanned across rayon workers;
 //! - [`bench`]: the user-facing benchmarks.
@@ -37,8 +38,13 @@ pub mod baselines;
 
 pub mod ssa;
 
+pub mod controller;
+
+#[cfg(feature = "pipeline")]
 pub mod results;
 
+#[cfg(feature = "pipeline")]
 pub mod pipeline;
 
+#[cfg(feature = "pipeline")]
 pub mod bench;

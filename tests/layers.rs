@@ -18,6 +18,7 @@ const LAYERS: &[&str] = &[
     "baselines",
     "agents",
     "ssa",
+    "controller",
     "results",
     "pipeline",
     "bench",
@@ -180,6 +181,7 @@ const PIPELINE_LAYERS: &[&str] = &[
     "runners",
     "tables",
     "publish",
+    "export",
     "run",
 ];
 

@@ -95,6 +95,9 @@ pub enum Topic {
     Nn,
     /// Get-action latency: actor, + shield, + the largest searching tree.
     Action,
+    /// An exported controller's decision time over whole episodes, with and without the tree,
+    /// and how often the deadline fell back.
+    Controller,
 }
 
 /// Runs one topic and returns its measurements.
@@ -105,6 +108,7 @@ pub fn run_topic(topic: Topic) -> Vec<Measurement> {
         Topic::Nn => nn_topic(),
         Topic::Shield => shield_topic(),
         Topic::Action => action_topic(),
+        Topic::Controller => controller_topic(),
     }
 }
 
@@ -787,6 +791,72 @@ fn level_forwards(agent: &Sac, obs: &[f32], rows: &[usize], peak: Option<f64>) -
     m.name = format!("{} ({} rows)", m.name, shapes.join(" + "));
     m.note = format!("{}; {:.3} GFLOP", rate(flops, m.median, peak), flops / 1e9);
     in_us(m)
+}
+
+/// Topic `controller`: [`crate::controller::Controller::act`] per decision over 20 whole episodes
+/// on up-4 with the paper's SAC policy network (4 x 256) made to propose nearly full traction on
+/// every step (its last bias at 3: `tanh(3) = 0.995`), so the shield rejects it before every
+/// limit drop and the stop and the tree runs there; behind the tree (SSA-DRL) and behind the
+/// shield alone (Shield-DRL), at the default 10 ms deadline. Prints median, p99 and max per
+/// decision and the count of protected steps and deadline fallbacks.
+fn controller_topic() -> Vec<Measurement> {
+    use crate::controller::{Artifact, ChosenBy, Controller, PolicyKind, Protection, Provenance};
+    use crate::nn::checkpoint::TensorStore;
+    use crate::shield::{Shield, ShieldConfig};
+    let _ftz = crate::nn::FlushToZero::new();
+    let line = Line::shipped();
+    let section = line.section("up-4").expect("shipped section");
+    let env = TrainEnv::new(section, line.vehicle(), &EnvConfig::default()).expect("defaults");
+    let shield_config = ShieldConfig::default();
+    let shield = Shield::new(&env, &shield_config).expect("default shield");
+    let agent = Sac::new(SacConfig::default(), OBS_DIM, 1).expect("default SAC");
+    let mut policy = TensorStore::from_bytes(&agent.checkpoint().to_bytes().expect("bytes"))
+        .expect("own bytes")
+        .mlp_by_shapes("policy", crate::nn::Activation::Identity)
+        .expect("SAC's policy");
+    policy.layers.last_mut().expect("layers").b[0] = 3.0;
+    let tree = crate::ssa::execution_search(&crate::ssa::searching_tree::SearchConfig::default());
+    [Protection::Ssa, Protection::Shield]
+        .into_iter()
+        .map(|protection| {
+            let artifact = Artifact::new(
+                Line::shipped_text().to_string(),
+                &shield,
+                shield_config.clone(),
+                EnvConfig::default(),
+                protection,
+                &tree,
+                PolicyKind::SacPolicy,
+                policy.clone(),
+                Provenance::default(),
+            );
+            let mut controller = Controller::new(artifact).expect("a consistent artifact");
+            let mut us = Vec::new();
+            let (mut protected, mut fallbacks) = (0, 0);
+            for _ in 0..20 {
+                for step in controller.drive().expect("a safe episode") {
+                    us.push(step.decision.elapsed.as_secs_f64() * 1e6);
+                    protected += usize::from(step.decision.chosen_by != ChosenBy::Policy);
+                    fallbacks += usize::from(step.decision.chosen_by == ChosenBy::DeadlineFallback);
+                }
+            }
+            us.sort_by(f64::total_cmp);
+            let decisions = us.len();
+            Measurement {
+                name: format!("controller decision ({}, up-4)", protection.as_str()),
+                unit: "us",
+                median: quantile(&us, 0.5),
+                p99: quantile(&us, 0.99),
+                batches: decisions,
+                calls_per_batch: 1,
+                note: format!(
+                    ", max {:.1} us; {protected} of {decisions} decisions protected, {fallbacks} \
+                     deadline fallbacks (10 ms)",
+                    us[decisions - 1]
+                ),
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]

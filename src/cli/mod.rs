@@ -1,6 +1,7 @@
 //! Command-line arguments (clap derive) and the commands they run. Errors surface through anyhow
 //! with the library's messages (file, key, problem) and a non-zero exit.
 
+mod controller;
 mod line;
 mod optimal;
 mod plan;
@@ -55,6 +56,11 @@ enum Command {
     /// A slim copy of a results tree's finished cells, to commit (training rows of the steps and
     /// interventions tables dropped; saved models of chosen cells only).
     Publish(publish::PublishArgs),
+    /// A finished shield or ssa cell as one deployable controller file (policy, shield tables,
+    /// section, tree settings, provenance).
+    Export(controller::ExportArgs),
+    /// Drive one episode in the simulator with an exported controller.
+    Drive(controller::DriveArgs),
     /// Micro-benchmarks: median and p99 per measurement.
     Bench {
         /// What to measure.
@@ -102,6 +108,8 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Command::Shield { command } => shield::run(command),
         Command::Report(args) => report::run(args),
         Command::Publish(args) => publish::run(args),
+        Command::Export(args) => controller::export(args),
+        Command::Drive(args) => controller::drive(args),
         Command::Bench { topic } => bench(topic),
     }
 }

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use safetensors::tensor::Dtype;
 use safetensors::SafeTensors;
 
-use super::{Adam, Mlp};
+use super::{Activation, Adam, Mlp, MlpSpec};
 
 /// An in-memory checkpoint: tensors by name and metadata.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -95,6 +95,48 @@ impl TensorStore {
             return Err(format!("`{prefix}` has more layers than the network"));
         }
         Ok(())
+    }
+
+    /// The network stored under `prefix`, its widths read from the tensors' shapes (ReLU hidden
+    /// layers, `output_activation` on the last).
+    pub fn mlp_by_shapes(
+        &self,
+        prefix: &str,
+        output_activation: Activation,
+    ) -> Result<Mlp, String> {
+        let mut widths = Vec::new();
+        let mut layer = 0;
+        while let Some((shape, _)) = self.tensors.get(&format!("{prefix}.l{layer}.w")) {
+            match shape.as_slice() {
+                &[inputs, outputs] if widths.last().is_none_or(|&w| w == inputs) => {
+                    if widths.is_empty() {
+                        widths.push(inputs);
+                    }
+                    widths.push(outputs);
+                }
+                _ => {
+                    return Err(format!(
+                        "tensor `{prefix}.l{layer}.w` has shape {shape:?}: not a layer after \
+                         the previous one"
+                    ))
+                }
+            }
+            layer += 1;
+        }
+        if widths.len() < 2 {
+            return Err(format!("network `{prefix}` missing"));
+        }
+        let spec = MlpSpec {
+            input: widths[0],
+            hidden: widths[1..widths.len() - 1].to_vec(),
+            output: widths[widths.len() - 1],
+            output_activation,
+        };
+        // The weights overwrite the initial ones; the RNG only sizes the layers.
+        let mut rng = <rand_chacha::ChaCha8Rng as rand_core::SeedableRng>::seed_from_u64(0);
+        let mut net = Mlp::new(spec, &mut rng);
+        self.load_mlp(prefix, &mut net)?;
+        Ok(net)
     }
 
     /// Overwrites `adam`'s moments and step count with the stored ones.

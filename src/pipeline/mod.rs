@@ -36,6 +36,8 @@ pub mod tables;
 
 pub mod publish;
 
+pub mod export;
+
 pub mod run;
 
 pub use cell::{Cell, CellConfig, Decision, Rerun};

@@ -108,6 +108,50 @@ impl Envelope {
         }
     }
 
+    /// The tables as stored in an exported controller: `(n_q, n_steps, thresholds, witnesses)`,
+    /// `thresholds` indexed `[k * n_q + q]` over `n_steps + 1` rows, `witnesses` over `n_steps`.
+    pub fn tables(&self) -> (usize, u32, &[f64], &[u16]) {
+        (self.n_q, self.n_steps, &self.threshold_mps, &self.witness)
+    }
+
+    /// The envelope from stored [`Envelope::tables`], checked for shape and values (no NaN, a
+    /// witness inside the grid of `grid_len` actions): the runtime of an exported controller,
+    /// which does not solve the game again.
+    pub fn from_tables(
+        n_q: usize,
+        n_steps: u32,
+        threshold_mps: Vec<f64>,
+        witness: Vec<u16>,
+        grid_len: usize,
+    ) -> Result<Envelope, String> {
+        let rows = n_steps as usize;
+        if threshold_mps.len() != (rows + 1) * n_q || witness.len() != rows * n_q {
+            return Err(format!(
+                "tables of {} thresholds and {} witnesses do not fit {n_steps} steps x {n_q} \
+                 monitor states",
+                threshold_mps.len(),
+                witness.len()
+            ));
+        }
+        if threshold_mps.iter().any(|t| t.is_nan()) {
+            return Err("a threshold is NaN".into());
+        }
+        if witness
+            .iter()
+            .any(|&w| w != u16::MAX && usize::from(w) >= grid_len)
+        {
+            return Err(format!(
+                "a witness lies outside the grid of {grid_len} actions"
+            ));
+        }
+        Ok(Envelope {
+            n_q,
+            n_steps,
+            threshold_mps,
+            witness,
+        })
+    }
+
     /// `S_k(q)` (m/s); `-inf` if `W_k(q)` is empty, `+inf` after the last step.
     #[inline]
     pub fn threshold_mps(&self, k: u32, q: MonitorState) -> f64 {

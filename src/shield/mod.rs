@@ -17,6 +17,7 @@
 //! by that check. It is never empty inside `W`: `W` was computed over the same grid, and the
 //! witness action of every `(k, q)` is safe from every speed in `W_k(q)` (see [`envelope`]).
 
+#[cfg(feature = "pipeline")]
 pub mod audit;
 pub mod envelope;
 pub mod game;
@@ -194,6 +195,26 @@ pub struct Shield {
 impl Shield {
     /// Parses and compiles the spec, computes `W`, and checks the initial state is in it.
     pub fn new(env: &TrainEnv, config: &ShieldConfig) -> Result<Shield, ShieldError> {
+        Shield::build(env, config, |monitor, grid| {
+            Ok(Envelope::compute(env, monitor, grid))
+        })
+    }
+
+    /// The shield with a `W` computed before (an exported controller's tables, which
+    /// `envelope` validates against the compiled monitor and the grid), without solving the game.
+    pub fn with_envelope(
+        env: &TrainEnv,
+        config: &ShieldConfig,
+        envelope: impl FnOnce(&Monitor, &[f64]) -> Result<Envelope, String>,
+    ) -> Result<Shield, ShieldError> {
+        Shield::build(env, config, envelope)
+    }
+
+    fn build(
+        env: &TrainEnv,
+        config: &ShieldConfig,
+        envelope: impl FnOnce(&Monitor, &[f64]) -> Result<Envelope, String>,
+    ) -> Result<Shield, ShieldError> {
         if !(2..=1001).contains(&config.action_levels) {
             return Err(ShieldError::Config {
                 key: "action_levels".into(),
@@ -203,7 +224,10 @@ impl Shield {
         let spec = Spec::parse(&config.spec)?;
         let monitor = Monitor::compile(&spec)?;
         let grid = action_grid(config.action_levels);
-        let envelope = Envelope::compute(env, &monitor, &grid);
+        let envelope = envelope(&monitor, &grid).map_err(|problem| ShieldError::Config {
+            key: "envelope".into(),
+            problem,
+        })?;
         let limit_clause = spec.clauses().iter().position(|c| {
             c.formula.mentions(Prop::WithinLimit) || c.formula.mentions(Prop::Overspeed)
         });

@@ -190,6 +190,12 @@ impl Monitor {
             .any(|(&s, c)| c.rejects(s))
     }
 
+    /// The product's transition table, `[q * N_LETTERS + letter]` (an exported controller stores
+    /// it and checks it against the spec it compiles).
+    pub fn table(&self) -> &[u16] {
+        &self.table
+    }
+
     /// `delta(q, l)`: one table lookup.
     #[inline]
     pub fn step(&self, q: MonitorState, l: Labels) -> MonitorState {

@@ -199,6 +199,11 @@ impl Line {
         Line::parse(&text, path)
     }
 
+    /// The text of the line file compiled into the binary.
+    pub fn shipped_text() -> &'static str {
+        SHIPPED_LINE_TOML
+    }
+
     /// The line file compiled into the binary (a copy of [`SHIPPED_LINE_PATH`]).
     pub fn shipped() -> Line {
         Line::parse(SHIPPED_LINE_TOML, Path::new(SHIPPED_LINE_PATH))

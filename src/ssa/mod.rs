@@ -102,6 +102,9 @@ impl Proposer for AgentProposer<'_> {
 pub enum DeployedPolicy<'a> {
     Actor(&'a dyn Agent),
     MuHat(&'a Mlp),
+    /// A network whose greedy action is `tanh` of its first output (SAC's policy outside its
+    /// agent: an exported controller).
+    SquashedMean(&'a Mlp),
 }
 
 /// The deployed policy as the policy of an execution episode and as the tree's proposer there.
@@ -126,6 +129,7 @@ impl DeployedProposer<'_> {
         match self.policy {
             DeployedPolicy::Actor(agent) => agent.greedy(obs),
             DeployedPolicy::MuHat(mu) => mu.forward_one(obs, &mut Vec::new())[0],
+            DeployedPolicy::SquashedMean(net) => net.forward_one(obs, &mut Vec::new())[0].tanh(),
         }
     }
 }
@@ -144,6 +148,10 @@ impl Proposer for DeployedProposer<'_> {
             DeployedPolicy::MuHat(mu) => {
                 mu.forward(obs.view(), &mut self.cache).column(0).to_owned()
             }
+            DeployedPolicy::SquashedMean(net) => net
+                .forward(obs.view(), &mut self.cache)
+                .column(0)
+                .mapv(f32::tanh),
         };
         for a in actions {
             // The environment refuses actions outside [-1, 1]; the executed proposal is clamped.
@@ -534,7 +542,8 @@ pub struct SsaRun {
 }
 
 /// The short reason of an intervention, for tables.
-fn reason(i: &Intervention) -> String {
+/// An intervention's reason as the interventions table records it: `violates: <clause>`, ...
+pub fn intervention_reason(i: &Intervention) -> String {
     let why = match i.verdict {
         Verdict::Violates { .. } => "violates",
         Verdict::Overspeed => "overspeed",
@@ -620,6 +629,7 @@ impl<'a> Loop<'a> {
                 candidates: &candidates,
                 t,
                 record: false,
+                deadline: None,
             };
             let action = search(self.env, tree, self.shield, proposer, self.rng, &request)?.action;
             PhaseTimes::lap(&mut tree_s, tree_start);
@@ -639,7 +649,7 @@ impl<'a> Loop<'a> {
                 vel_mps: s.env.vel_mps,
                 proposed,
                 executed,
-                reason: reason(&record),
+                reason: intervention_reason(&record),
             }),
         })
     }
@@ -973,7 +983,7 @@ fn execute(
 ) -> Result<EpisodeResult, SsaError> {
     let mut result = EpisodeResult::new(false, episode);
     result.deployed = match deployed.policy {
-        DeployedPolicy::Actor(_) => PolicyKind::Actor,
+        DeployedPolicy::Actor(_) | DeployedPolicy::SquashedMean(_) => PolicyKind::Actor,
         DeployedPolicy::MuHat(_) => PolicyKind::MuHat,
     };
     let mut s = lp.shield.initial_state();

@@ -27,6 +27,8 @@
 //! RNG, so a search is a deterministic function of its inputs and the RNG state. On request the
 //! whole tree is returned ([`TreeRecord`]) so an intervention can be explained and plotted.
 
+use std::time::Instant;
+
 use serde::Deserialize;
 
 use crate::sim::env::{EnvError, EnvState, Step, TrainEnv};
@@ -111,6 +113,8 @@ pub enum SearchError {
     },
     #[error("search: {0}")]
     Env(#[from] EnvError),
+    #[error("search: the decision deadline passed before the tree was complete")]
+    Deadline,
 }
 
 /// Validated searching-tree settings.
@@ -207,6 +211,9 @@ pub struct SearchRequest<'a, M> {
     pub t: u64,
     /// Return the whole tree in [`SearchOutcome::tree`].
     pub record: bool,
+    /// Give up with [`SearchError::Deadline`] once this instant has passed (checked before the
+    /// roots and before each expansion level): a controller's bounded decision time.
+    pub deadline: Option<Instant>,
 }
 
 impl<'a, M> SearchRequest<'a, M> {
@@ -218,6 +225,7 @@ impl<'a, M> SearchRequest<'a, M> {
             candidates,
             t,
             record: false,
+            deadline: None,
         }
     }
 }
@@ -317,6 +325,10 @@ where
     if request.candidates.is_empty() {
         return Err(SearchError::NoCandidates);
     }
+    let past_deadline = || request.deadline.is_some_and(|d| Instant::now() >= d);
+    if past_deadline() {
+        return Err(SearchError::Deadline);
+    }
     let levels = config.levels(request.t);
     let mut stats = SearchStats::default();
     let mut nodes: Vec<Node<O::Monitor>> = Vec::new();
@@ -344,6 +356,9 @@ where
     let mut states = Vec::new();
     let mut proposals = Vec::new();
     while !open.is_empty() {
+        if past_deadline() {
+            return Err(SearchError::Deadline);
+        }
         states.clear();
         states.extend(open.iter().map(|&i| nodes[i as usize].state));
         proposals.clear();
@@ -633,6 +648,7 @@ mod tests {
             candidates: a,
             t,
             record: true,
+            deadline: None,
         }
     }
 
