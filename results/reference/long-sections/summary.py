@@ -69,3 +69,26 @@ markdown(
     group by section, algo, seed, training_reward_scale
     order by section, algo, seed, reward_scale desc""",
 )
+
+markdown(
+    "The rule for the default (pipelines/long-sections.toml), over the pairs with both scales done",
+    f"""
+    with cells as (
+        select e.section, e.algo, e.seed, e.training_reward_scale as scale,
+               avg(e.return) as ret,
+               bool_and(e.stopped and e.running_time_s <= s.schedule_s + {MARGIN_S}) as within
+        from episodes e join schedule s using (section)
+        where e.phase = 'execution'
+        group by e.section, e.algo, e.seed, e.training_reward_scale),
+    pairs as (
+        select a.ret as return_1, b.ret as return_001, a.within as within_1, b.within as within_001
+        from cells a join cells b
+          on a.section = b.section and a.algo = b.algo and a.seed = b.seed
+         and a.scale::double > 0.5 and b.scale::double < 0.5)
+    select count(*) as pairs,
+           count(*) filter (where return_001 > return_1) as higher_return_at_0_01,
+           count(*) filter (where return_1 > return_001) as higher_return_at_1,
+           count(*) filter (where within_001) as within_30_s_at_0_01,
+           count(*) filter (where within_1) as within_30_s_at_1
+    from pairs""",
+)
