@@ -944,9 +944,8 @@ impl Solver {
                         rules.slot(mode),
                         step.next.vel_mps,
                     );
-                    let q = step.energy_traction_kwh - step.energy_regen_kwh
-                        + lambda * step.dt_s
-                        + to_go;
+                    // The step's cost in the objective's own units, as the value function has it.
+                    let q = self.objective.step_cost(&step) + lambda * step.dt_s + to_go;
                     if q < FEASIBLE_BELOW && best.is_none_or(|(b, _)| q < b) {
                         best = Some((q, step));
                     }
@@ -1054,6 +1053,44 @@ pub(super) mod tests {
             (5.0..60.0).contains(&late_s),
             "the reward's own optimum: {late_s:.1} s late"
         );
+    }
+
+    /// An objective that is a multiple of net energy (the reward without its time term, energy
+    /// weights 3) finds the minimum-energy profile: the DP and its greedy replay price each step
+    /// in the objective's own units. (The replay once priced steps in kWh whatever the objective
+    /// and, under this reward, arrived 94.7 s into up-4 on 34.8 kWh where the crawl costs less.)
+    #[test]
+    fn a_reward_that_is_a_multiple_of_energy_finds_the_minimum_energy_profile() {
+        let energy = solver("up-4", &OptimalConfig::default());
+        let mut config = OptimalConfig {
+            objective: Objective::Reward,
+            ..OptimalConfig::default()
+        };
+        config.env.reward.step_speed = 0.0;
+        let reward = solver("up-4", &config);
+        for limit in [
+            TimeLimit::Scheduled { extra_s: 15.0 },
+            TimeLimit::Fixed(10_000.0),
+        ] {
+            let (e, r) = (
+                energy.solve(Rules::Switching, limit).unwrap(),
+                reward.solve(Rules::Switching, limit).unwrap(),
+            );
+            let (ee, re) = (e.energy_net_kwh(), r.energy_net_kwh());
+            assert!(
+                (re - ee).abs() <= 0.005 * ee.abs().max(1.0),
+                "{limit:?}: {re} kWh in {} s vs {ee} kWh in {} s",
+                r.running_time_s(),
+                e.running_time_s()
+            );
+            // The DP's own estimate agrees with the replay in the objective's units.
+            let replayed = r.cost + r.lambda_kwh_per_s * r.running_time_s();
+            assert!(
+                (r.dp_objective - replayed).abs() / replayed.abs().max(1.0) < 0.01,
+                "{limit:?}: {} vs {replayed}",
+                r.dp_objective
+            );
+        }
     }
 
     #[test]
