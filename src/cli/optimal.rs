@@ -14,6 +14,7 @@ use ssa_drl::baselines::optimal::{
 use ssa_drl::results::trajectory::trajectory_batch;
 use ssa_drl::results::write_parquet_atomic;
 use ssa_drl::sim::env::EnvConfig;
+use ssa_drl::sim::reward::RewardWeights;
 use ssa_drl::sim::line::Section;
 
 use super::LineArg;
@@ -48,6 +49,10 @@ pub struct OptimalArgs {
     /// Distance step (m); default: the section's (the environment's).
     #[arg(long, value_name = "M")]
     dx: Option<f64>,
+    /// A reward weight other than table1's, by its pipeline name (`[env.reward]`), e.g.
+    /// `step_speed=0`; repeatable. The objective `reward` then prices steps with it.
+    #[arg(long = "reward", value_name = "KEY=VALUE")]
+    reward: Vec<String>,
     /// Speed grid spacing (m/s).
     #[arg(long, value_name = "MPS", default_value_t = OptimalConfig::default().speed_step_mps)]
     speed_step: f64,
@@ -79,6 +84,7 @@ pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
         objective: args.objective,
         env: EnvConfig {
             dx_m: args.dx,
+            reward: reward_weights(&args.reward)?,
             ..EnvConfig::default()
         },
         speed_step_mps: args.speed_step,
@@ -130,6 +136,29 @@ pub fn run(args: OptimalArgs) -> anyhow::Result<ExitCode> {
         println!("wrote {}", out.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `KEY=VALUE` pairs as the weights of `[env.reward]`: unknown keys and bad values are errors
+/// naming them.
+fn reward_weights(pairs: &[String]) -> anyhow::Result<RewardWeights> {
+    let mut table = toml::Table::new();
+    for pair in pairs {
+        let (key, value) = pair
+            .split_once('=')
+            .with_context(|| format!("--reward {pair}: expected KEY=VALUE"))?;
+        let value: f64 = value
+            .trim()
+            .parse()
+            .with_context(|| format!("--reward {pair}: `{value}` is not a number"))?;
+        table.insert(key.trim().to_string(), toml::Value::Float(value));
+    }
+    let weights: RewardWeights = table
+        .try_into()
+        .map_err(|e| anyhow::anyhow!("--reward: {e}"))?;
+    weights
+        .check()
+        .map_err(|(key, problem)| anyhow::anyhow!("--reward {key}: {problem}"))?;
+    Ok(weights)
 }
 
 fn print_line(s: &OptimalSolution) {
