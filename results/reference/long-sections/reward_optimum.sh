@@ -9,18 +9,26 @@
 #
 # Run from the repository root:  results/reference/long-sections/reward_optimum.sh
 # Needs: a built binary (SSA_DRL, default target/release/ssa-drl) and duckdb (Python).
+# SECTIONS (default: the six long ones) and REWARD (weights other than table1's, e.g.
+# REWARD="step_speed=0", passed as `--reward` to every solve) select what is solved;
+# EXTRAS the limits (s after the schedule).
 set -euo pipefail
 bin="${SSA_DRL:-target/release/ssa-drl}"
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
-for section in up-2 up-3 up-8 down-2 down-3 down-8; do
+sections="${SECTIONS:-up-2 up-3 up-8 down-2 down-3 down-8}"
+extras="${EXTRAS:-0 15 30 45 60 100}"
+reward_args=()
+for w in ${REWARD:-}; do reward_args+=(--reward "$w"); done
+for section in $sections; do
   schedule=$(python3 -c "import tomllib, sys; print(next(s['scheduled_time_s'] for s in \
     tomllib.load(open('pipelines/lines/chengdu-line17.toml', 'rb'))['section'] if s['id'] == sys.argv[1]))" "$section")
   for objective in energy reward; do
-    for extra in 0 15 30 45 60 100; do
+    for extra in $extras; do
       time=$(python3 -c "print($schedule + $extra)")
       "$bin" optimal --section "$section" --time "$time" --objective "$objective" \
-        --out "$out/$section~$objective~$extra~$schedule.parquet" >/dev/null
+        "${reward_args[@]}" --out "$out/$section~$objective~$extra~$schedule.parquet" >/dev/null \
+        || echo "skipped $section $objective +$extra s (below the fastest run)" >&2
     done
   done
 done
