@@ -120,11 +120,40 @@ fn simulate_switching_profile_and_unknown_section() {
 }
 
 #[test]
+fn optimal_takes_reward_weights_by_name_and_refuses_unknown_ones() {
+    let out = ssa_drl(&[
+        "optimal",
+        "--section",
+        "up-4",
+        "--objective",
+        "reward",
+        "--reward",
+        "step_speed=0",
+        "--time",
+        "114.144",
+    ]);
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert!(out.status.success(), "{stdout}");
+    // Without the mid-step term the reward is energy only: the DP uses the whole limit.
+    assert!(stdout.contains("achieved=114.1"), "{stdout}");
+    for (arg, named) in [
+        ("bogus=1", "bogus"),
+        ("step_speed=-1", "step_speed"),
+        ("x", "KEY=VALUE"),
+    ] {
+        let out = ssa_drl(&["optimal", "--section", "up-4", "--reward", arg]);
+        assert!(!out.status.success());
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert!(stderr.contains(named), "{arg}: {stderr}");
+    }
+}
+
+#[test]
 fn unknown_bench_topic_is_an_error() {
     let out = ssa_drl(&["bench", "warp"]);
     assert!(!out.status.success());
     let stderr = String::from_utf8(out.stderr).unwrap();
-    for topic in ["env", "shield", "optimal", "nn", "action"] {
+    for topic in ["env", "shield", "optimal", "nn", "action", "controller"] {
         assert!(stderr.contains(topic), "{topic}: {stderr}");
     }
 }

@@ -21,7 +21,8 @@ use ssa_drl::pipeline::export::{export, write};
 /// for all tests of this file (none of them writes into the tree).
 fn trained_cells() -> &'static [PathBuf] {
     static CELLS: std::sync::OnceLock<Vec<PathBuf>> = std::sync::OnceLock::new();
-    CELLS.get_or_init(|| train(&temp_dir("controller-cells")))
+    // Kept: the tests share it and end in any order (a few MB at dx 100 m).
+    CELLS.get_or_init(|| train(&temp_dir("controller-cells").keep()))
 }
 
 fn train(dir: &Path) -> Vec<PathBuf> {
