@@ -14,8 +14,8 @@ use ssa_drl::baselines::optimal::{
 use ssa_drl::results::trajectory::trajectory_batch;
 use ssa_drl::results::write_parquet_atomic;
 use ssa_drl::sim::env::EnvConfig;
-use ssa_drl::sim::reward::RewardWeights;
 use ssa_drl::sim::line::Section;
+use ssa_drl::sim::reward::RewardWeights;
 
 use super::LineArg;
 
