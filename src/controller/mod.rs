@@ -244,14 +244,13 @@ impl Artifact {
         let mut s = TensorStore::new();
         s.put_mlp(POLICY, &self.policy);
         let (n_q, n_steps, thresholds, witness) = self.envelope.tables();
-        let toml_of = |v: &dyn erased::Toml| v.to_toml();
         let p = &self.provenance;
         let meta: Vec<(&str, String)> = vec![
             ("ssa_drl.format", FORMAT.into()),
             ("ssa_drl.line_toml", self.line_toml.clone()),
             ("ssa_drl.section", self.section.clone()),
-            ("ssa_drl.env", toml_of(&self.env)?),
-            ("ssa_drl.shield", toml_of(&self.shield)?),
+            ("ssa_drl.env", toml_text(&self.env)?),
+            ("ssa_drl.shield", toml_text(&self.shield)?),
             ("ssa_drl.protection", self.protection.as_str().into()),
             ("ssa_drl.tree_discount", self.tree_discount.to_string()),
             ("ssa_drl.tree_depth", depth_text(self.tree_depth)),
@@ -316,9 +315,7 @@ impl Artifact {
             ));
         }
         let meta = |k: &str| store.meta(k).map(str::to_string);
-        let parse = |k: &str| -> Result<f64, String> {
-            meta(k)?.parse().map_err(|e| format!("metadata `{k}`: {e}"))
-        };
+        let parse = |k: &str| meta_number::<f64>(&store, k);
         let policy_kind = PolicyKind::parse(&meta("ssa_drl.policy")?)
             .ok_or("metadata `ssa_drl.policy`: not mu-hat, ddpg-actor or sac-policy")?;
         let policy = store.mlp_by_shapes(POLICY, policy_kind.output_activation())?;
@@ -327,8 +324,8 @@ impl Artifact {
             "ssa" => Protection::Ssa,
             other => return Err(format!("metadata `ssa_drl.protection`: `{other}`")),
         };
-        let n_q: usize = parse("ssa_drl.envelope_monitor_states")? as usize;
-        let n_steps = parse("ssa_drl.envelope_steps")? as u32;
+        let n_q = meta_number(&store, "ssa_drl.envelope_monitor_states")?;
+        let n_steps = meta_number(&store, "ssa_drl.envelope_steps")?;
         let envelope = (
             n_q,
             n_steps,
@@ -341,7 +338,7 @@ impl Artifact {
         let monitor_table = split(&meta("ssa_drl.monitor_table")?, "monitor_table")?;
         let provenance = Provenance {
             cell_key: meta("ssa_drl.cell_key")?,
-            results_model: parse("ssa_drl.results_model")? as u32,
+            results_model: meta_number(&store, "ssa_drl.results_model")?,
             version: meta("ssa_drl.version")?,
             commit: meta("ssa_drl.commit")?,
             cell_config: meta("ssa_drl.cell_config")?,
@@ -383,15 +380,19 @@ impl Artifact {
 }
 
 /// TOML text of a settings value, for the header.
-mod erased {
-    pub trait Toml {
-        fn to_toml(&self) -> Result<String, String>;
-    }
-    impl<T: serde::Serialize> Toml for T {
-        fn to_toml(&self) -> Result<String, String> {
-            toml::to_string(self).map_err(|e| e.to_string())
-        }
-    }
+fn toml_text(value: &impl serde::Serialize) -> Result<String, String> {
+    toml::to_string(value).map_err(|e| e.to_string())
+}
+
+/// A number in the header under `key`.
+fn meta_number<T: std::str::FromStr>(store: &TensorStore, key: &str) -> Result<T, String>
+where
+    T::Err: std::fmt::Display,
+{
+    store
+        .meta(key)?
+        .parse()
+        .map_err(|e| format!("metadata `{key}`: {e}"))
 }
 
 fn digest_of(store: &TensorStore) -> Result<String, String> {
@@ -465,13 +466,12 @@ impl Controller {
             .map_err(|e| format!("line: {e}"))?;
         let env = TrainEnv::new(section, line.vehicle(), &artifact.env)
             .map_err(|e| format!("env: {e}"))?;
-        let stored = artifact.envelope.clone();
-        let table = artifact.monitor_table.clone();
-        let shield = Shield::with_envelope(&env, &artifact.shield, |monitor, grid| {
-            if monitor.table() != table.as_slice() {
+        // The stored W was checked against its grid when read; here against the section and spec.
+        let shield = Shield::with_envelope(&env, &artifact.shield, |monitor, _grid| {
+            if monitor.table() != artifact.monitor_table.as_slice() {
                 return Err("the monitor table does not match the spec's".into());
             }
-            let (n_q, n_steps, _, _) = stored.tables();
+            let (n_q, n_steps, _, _) = artifact.envelope.tables();
             if n_q != monitor.n_states() || n_steps != env.n_steps() {
                 return Err(format!(
                     "W has {n_steps} steps x {n_q} monitor states, the section and spec need {} \
@@ -480,8 +480,7 @@ impl Controller {
                     monitor.n_states()
                 ));
             }
-            let (_, _, t, w) = stored.tables();
-            Envelope::from_tables(n_q, n_steps, t.to_vec(), w.to_vec(), grid.len())
+            Ok(artifact.envelope.clone())
         })
         .map_err(|e| e.to_string())?;
         let norm = ObsNormalizer::new(&env);
