@@ -66,7 +66,8 @@ fn train(section: &str, algo: &str, variant: Variant) -> SsaRun {
 }
 
 fn train_seed(section: &str, algo: &str, variant: Variant, seed: u64, execution: u32) -> SsaRun {
-    train_with(section, algo, variant, seed, execution, false)
+    let fresh = ImitationSettings::default().fresh_episode_check;
+    train_with(section, algo, variant, seed, execution, fresh)
 }
 
 fn train_with(
@@ -207,7 +208,10 @@ fn ssa_protects_at_most_70_percent_of_shield_over_six_seeds() {
             let (mut shield, mut ssa, mut on_time) = (0u32, 0u32, 0usize);
             for seed in CLAIM_SEEDS {
                 let sh = train_seed(section, algo, Variant::Shield, seed, 1);
-                let fresh = knob("SSA_DRL_EVIDENCE_FRESH_EPISODE", false);
+                let fresh = knob(
+                    "SSA_DRL_EVIDENCE_FRESH_EPISODE",
+                    ImitationSettings::default().fresh_episode_check,
+                );
                 let ss = train_with(section, algo, Variant::Ssa, seed, 1, fresh);
                 let time_s = ss.execution[0].summary.running_time_s;
                 assert!(
@@ -276,8 +280,8 @@ fn a_run_is_determined_by_its_seeds() {
 }
 
 /// The fresh-episode confirmation runs only where the check passed, vetoes mu-hat exactly when
-/// its own noise-free episode needs more protects than the actor's (or does not finish), and
-/// the execution it then runs is that fresh episode (both deterministic).
+/// its own noise-free episode does not finish or the actor's finishes with fewer protects at no
+/// loss of return, and the execution it then runs is that fresh episode (both deterministic).
 #[test]
 fn the_fresh_episode_check_confirms_or_vetoes_mu_hat_on_its_own_episode() {
     let mut outcomes = Vec::new();
@@ -292,18 +296,18 @@ fn the_fresh_episode_check_confirms_or_vetoes_mu_hat_on_its_own_episode() {
         let passed = r.imitation.as_ref().is_some_and(|c| c.deploy);
         assert_eq!(r.fresh_episode.is_some(), passed, "{section} {algo}");
         if let Some(f) = r.fresh_episode {
-            assert_eq!(
-                f.deploy,
-                f.mu_hat_stopped && f.mu_hat_protects <= f.actor_protects
-            );
+            let dominated = f.actor.finished
+                && f.actor.protects < f.mu_hat.protects
+                && f.actor.return_ >= f.mu_hat.return_;
+            assert_eq!(f.deploy, f.mu_hat.finished && !dominated);
             assert_eq!(r.imitation_deployed, f.deploy);
             let executed = &r.execution[0];
-            let expected = if f.deploy {
-                f.mu_hat_protects
-            } else {
-                f.actor_protects
-            };
-            assert_eq!(executed.protects, expected, "{section} {algo}: {f:?}");
+            let expected = if f.deploy { f.mu_hat } else { f.actor };
+            assert_eq!(
+                (executed.protects, executed.summary.return_),
+                (expected.protects, expected.return_),
+                "{section} {algo}: {f:?}"
+            );
             outcomes.push(format!("{section} {algo}: {f:?}"));
         }
     }

@@ -36,7 +36,7 @@ pub const CODE_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// Parquet file's metadata (`ssa_drl.results_model_version`) and `_cell.toml`, so results of an
 /// older model are never reused: `plan` shows them as "stale: results model changed" and `run`
 /// reruns them.
-pub const RESULTS_MODEL_VERSION: u32 = 1;
+pub const RESULTS_MODEL_VERSION: u32 = 2;
 pub const STATE_FILE: &str = "_cell.toml";
 pub const SUCCESS_FILE: &str = "_SUCCESS";
 

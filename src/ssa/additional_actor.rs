@@ -194,11 +194,12 @@ pub struct ImitationSettings {
     /// (about once per episode) left mu-hat undeployed on 10 of 12 SAC cells; so the default
     /// stays 1.
     pub every_agent_updates: u32,
-    /// Confirm a passed deployment check out of sample: at the end of training, one fresh
-    /// noise-free episode of mu-hat and one of the actor, both behind the shield and the tree
-    /// as in execution; mu-hat is deployed only if its episode finishes with at most the
-    /// actor's protect count. The check alone scores mu-hat on the D-hat trajectories it was
-    /// trained on.
+    /// Confirm a passed deployment check out of sample (the default): at the end of training,
+    /// one fresh noise-free episode of mu-hat and one of the actor, both behind the shield and
+    /// the tree as in execution; mu-hat stays deployed if its episode finishes, unless the
+    /// actor's finishes with fewer protects at no loss of return
+    /// ([`super::FreshEpisodeCheck::keeps_mu_hat`]). The check alone, the paper's, scores
+    /// mu-hat on the D-hat trajectories it was trained on.
     pub fresh_episode_check: bool,
 }
 
@@ -213,7 +214,7 @@ impl Default for ImitationSettings {
             deploy_min_trajectories: 10,
             updates: UPDATES,
             every_agent_updates: 1,
-            fresh_episode_check: false,
+            fresh_episode_check: true,
         }
     }
 }

@@ -859,15 +859,46 @@ pub fn run(
 }
 
 /// The out-of-sample confirmation of a passed deployment check
-/// ([`additional_actor::ImitationSettings::fresh_episode_check`]): one fresh noise-free episode of each candidate
-/// behind the shield and the tree, as execution runs it.
+/// ([`additional_actor::ImitationSettings::fresh_episode_check`]): one fresh noise-free episode
+/// of each candidate behind the shield and the tree, as execution runs it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FreshEpisodeCheck {
-    pub mu_hat_protects: u32,
-    pub actor_protects: u32,
-    pub mu_hat_stopped: bool,
-    /// mu-hat's episode finished with at most the actor's protects.
+    pub mu_hat: FreshEpisode,
+    pub actor: FreshEpisode,
+    /// mu-hat stays deployed ([`FreshEpisodeCheck::keeps_mu_hat`]).
     pub deploy: bool,
+}
+
+/// What the confirmation compares of one candidate's fresh episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FreshEpisode {
+    pub protects: u32,
+    /// The paper's reward summed over the episode, unscaled.
+    pub return_: f64,
+    /// Came to rest at the stop within the step cap.
+    pub finished: bool,
+}
+
+impl FreshEpisode {
+    fn of(e: &EpisodeResult) -> FreshEpisode {
+        FreshEpisode {
+            protects: e.protects,
+            return_: e.summary.return_,
+            finished: e.summary.stopped && !e.summary.truncated,
+        }
+    }
+}
+
+impl FreshEpisodeCheck {
+    /// mu-hat is kept if its episode finishes, unless the actor's finishes with fewer protects
+    /// at no loss of return. Protects alone would prefer an actor that is corrected less only
+    /// because it crawls (measured: 0 protects in 4,023 s against mu-hat's 3 in 161 s on a
+    /// 104 s schedule), trading the paper's objective for the count mu-hat exists to lower.
+    pub fn keeps_mu_hat(mu_hat: &FreshEpisode, actor: &FreshEpisode) -> bool {
+        let actor_dominates =
+            actor.finished && actor.protects < mu_hat.protects && actor.return_ >= mu_hat.return_;
+        mu_hat.finished && !actor_dominates
+    }
 }
 
 fn fresh_episode_check(
@@ -892,14 +923,12 @@ fn fresh_episode_check(
             &mut PhaseTimes::default(),
         )
     };
-    let mu = episode(DeployedPolicy::MuHat(&mu_hat.net))?;
-    let actor = episode(DeployedPolicy::Actor(agent))?;
-    let mu_hat_stopped = mu.summary.stopped && !mu.summary.truncated;
+    let mu_hat = FreshEpisode::of(&episode(DeployedPolicy::MuHat(&mu_hat.net))?);
+    let actor = FreshEpisode::of(&episode(DeployedPolicy::Actor(agent))?);
     Ok(FreshEpisodeCheck {
-        mu_hat_protects: mu.protects,
-        actor_protects: actor.protects,
-        mu_hat_stopped,
-        deploy: mu_hat_stopped && mu.protects <= actor.protects,
+        mu_hat,
+        actor,
+        deploy: FreshEpisodeCheck::keeps_mu_hat(&mu_hat, &actor),
     })
 }
 
@@ -1040,6 +1069,30 @@ mod tests {
         )
         .unwrap();
         Shield::new(&env, &ShieldConfig::default()).unwrap()
+    }
+
+    #[test]
+    fn the_fresh_episode_veto_needs_an_actor_better_on_protects_at_no_loss_of_return() {
+        let episode = |protects, return_, finished| FreshEpisode {
+            protects,
+            return_,
+            finished,
+        };
+        let keeps = FreshEpisodeCheck::keeps_mu_hat;
+        let mu = episode(3, -5_000.0, true);
+        // Fewer protects, return as good or better: vetoed.
+        assert!(!keeps(&mu, &episode(1, -5_000.0, true)));
+        assert!(!keeps(&mu, &episode(0, -4_000.0, true)));
+        // Fewer protects bought with a worse return (the crawl), or more protects: kept.
+        assert!(keeps(&mu, &episode(0, -40_000.0, true)));
+        assert!(keeps(&mu, &episode(3, -4_000.0, true)));
+        assert!(keeps(&mu, &episode(5, -4_000.0, true)));
+        // An actor that does not finish never vetoes; a mu-hat that does not finish is vetoed.
+        assert!(keeps(&mu, &episode(0, -1_000.0, false)));
+        assert!(!keeps(
+            &episode(0, -1_000.0, false),
+            &episode(9, -9_000.0, true)
+        ));
     }
 
     #[test]

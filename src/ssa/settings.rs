@@ -50,10 +50,6 @@ fn is_one(n: &i64) -> bool {
     *n == 1
 }
 
-fn is_false(b: &bool) -> bool {
-    !*b
-}
-
 fn is_default_backend(name: &String) -> bool {
     name == Backend::Ndarray.as_str()
 }
@@ -161,9 +157,9 @@ pub struct SsaSettings {
     #[serde(skip_serializing_if = "is_one")]
     pub bc_every_agent_updates: i64,
     /// Confirm a passed deployment check on one fresh noise-free episode of mu-hat and of the
-    /// actor (mu-hat is deployed only with at most the actor's protects). Written into the
-    /// canonical TOML only when set, so the default leaves existing cell keys as they were.
-    #[serde(skip_serializing_if = "is_false")]
+    /// actor (mu-hat is vetoed if its episode does not finish or the actor's finishes with fewer
+    /// protects at no loss of return; default true). False keeps the paper's check alone,
+    /// scored on the trajectories mu-hat was trained on.
     pub deploy_fresh_episode: bool,
     /// Also store a rejected action as a terminal transition (`shield` and `ssa` variants).
     pub store_rejected: bool,

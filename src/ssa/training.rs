@@ -25,13 +25,21 @@ pub struct TrainingConfig {
     pub reward_scale: f32,
 }
 
+/// The default of [`TrainingConfig::reward_scale`]. The paper gives the reward's terms but not
+/// their units; at scale 1 an episode's discounted return on a long section is about -10^4, far
+/// from the critic's initial outputs. 0.01 won the comparison over the six long
+/// section-directions by a rule fixed before its results existed (higher execution return on 9
+/// of 12 section/algorithm pairs, as many within the schedule + 30 s):
+/// `pipelines/long-sections.toml`, `results/reference/long-sections/README.md`.
+pub const DEFAULT_REWARD_SCALE: f32 = 0.01;
+
 impl Default for TrainingConfig {
     fn default() -> Self {
         TrainingConfig {
             episodes: 500,
             warmup_steps: 1000,
             update_every: 5,
-            reward_scale: 1.0,
+            reward_scale: DEFAULT_REWARD_SCALE,
         }
     }
 }
