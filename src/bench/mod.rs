@@ -466,11 +466,51 @@ fn nn_topic() -> Vec<Measurement> {
     level.median /= 1e3;
     level.p99 /= 1e3;
     out.push(level);
+    out.extend(k_blocking_measurements(peak));
     #[cfg(feature = "tch")]
     {
         out.extend(tch_nn_measurements(tch::Device::Cpu, "tch"));
         if tch::Cuda::is_available() {
             out.extend(tch_nn_measurements(tch::Device::Cuda(0), "tch cuda"));
+        }
+    }
+    out
+}
+
+/// mu-hat's behaviour-cloning weight gradient (`X^T dY`, 256 x rows x 256: a batch of 10 whole
+/// trajectories of 54 steps, up-4, or 208, up-2) with `k` in blocks of `nn::gemm::K_BLOCK`
+/// (the default) and in one block, measured alternately in the same run: the ratio is what the
+/// blocking buys on this machine.
+fn k_blocking_measurements(peak: Option<f64>) -> Vec<Measurement> {
+    use crate::nn::gemm::{gemm_in_blocks, Epilogue, Kernel, K_BLOCK};
+    let kernel = Kernel::detect();
+    let mut out = Vec::new();
+    for rows in [540, 2080] {
+        let x = ndarray::Array2::from_shape_fn((rows, 256), |(r, c)| ((r * 7 + c) % 13) as f32);
+        let dy = ndarray::Array2::from_shape_fn((rows, 256), |(r, c)| ((r + c * 3) % 11) as f32);
+        let mut dw = ndarray::Array2::<f32>::zeros((256, 256));
+        let flops = 2.0 * 256.0 * 256.0 * rows as f64;
+        for (label, k_block) in [
+            ("k in blocks of 256", K_BLOCK),
+            ("k in one block", usize::MAX),
+        ] {
+            let name = format!("mu-hat weight gradient 256x{rows}x256 ({kernel:?}), {label}");
+            let mut m = measure_ns(&name, 40, 5, || {
+                gemm_in_blocks(
+                    kernel,
+                    x.t(),
+                    dy.view(),
+                    &mut dw.view_mut(),
+                    Epilogue::default(),
+                    k_block,
+                );
+                black_box(&dw);
+            });
+            m.note = rate(flops, m.median, peak);
+            m.unit = "us";
+            m.median /= 1e3;
+            m.p99 /= 1e3;
+            out.push(m);
         }
     }
     out

@@ -10,9 +10,13 @@
 //!   epilogue.
 //!
 //! Both SIMD kernels share one driver ([`tiled`]): a tile's rows of `A` are read in place when
-//! either of `A`'s strides is 1 and packed otherwise, and each tile runs over the whole `k`. Narrow
-//! products (`n <= 4`: the output layers and their weight gradients) take dot-product or axpy loops
-//! instead of padding `n` to a panel.
+//! either of `A`'s strides is 1 and packed otherwise. `k` is cut into blocks of [`K_BLOCK`] so
+//! that the packed block of `B` stays in L2 while every row block of `A` passes it (a weight
+//! gradient over a batch of 2,080 rows packs 2 MB of `B`, which streamed from L3 once per row
+//! block before); a tile stores its raw sums after a block and reloads them for the next, so an
+//! entry is still one FMA chain over `k` in order and the bits do not depend on the blocking.
+//! Narrow products (`n <= 4`: the output layers and their weight gradients) take dot-product or
+//! axpy loops instead of padding `n` to a panel.
 //!
 //! Every path sums in a fixed order that depends only on the shapes, so results are bit-identical
 //! from run to run and independent of other threads. The two SIMD kernels also sum in the *same*
@@ -98,6 +102,19 @@ pub(crate) fn gemm_on(
     c: &mut ArrayViewMut2<f32>,
     epi: Epilogue,
 ) {
+    gemm_in_blocks(kernel, a, b, c, epi, K_BLOCK);
+}
+
+/// [`gemm_on`] with the SIMD kernels' `k` cut into blocks of `k_block` entries (`usize::MAX`:
+/// one block; `bench nn` compares both). The result does not depend on `k_block`.
+pub(crate) fn gemm_in_blocks(
+    kernel: Kernel,
+    a: ArrayView2<f32>,
+    b: ArrayView2<f32>,
+    c: &mut ArrayViewMut2<f32>,
+    epi: Epilogue,
+    k_block: usize,
+) {
     let (m, k) = a.dim();
     let n = b.ncols();
     assert_eq!(b.nrows(), k, "inner dimensions");
@@ -120,9 +137,9 @@ pub(crate) fn gemm_on(
         // SAFETY (both arms): the CPU supports the kernel's instructions (asserted above), the
         // shapes agree and `C` is standard layout (asserted above): `tiled`'s contract.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx512 => unsafe { tiled::<avx512::Avx512>(a, b, c, epi) },
+        Kernel::Avx512 => unsafe { tiled::<avx512::Avx512>(a, b, c, epi, k_block) },
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2 => unsafe { tiled::<avx2::Avx2>(a, b, c, epi) },
+        Kernel::Avx2 => unsafe { tiled::<avx2::Avx2>(a, b, c, epi, k_block) },
         _ => {
             ndarray::linalg::general_mat_mul(1.0, &a, &b, 0.0, c);
             apply_epilogue(c, epi);
@@ -183,14 +200,32 @@ thread_local! {
 /// Products with at most this many columns take the narrow paths.
 const NARROW: usize = 4;
 
+/// Rows of `B` (entries of `k`) per packed block: 256 x 256 columns are 256 KB, within the L2 of
+/// both machine kinds (512 KB on AMD Zen 3, 1-2 MB on recent Xeons).
+pub(crate) const K_BLOCK: usize = 256;
+
 /// The epilogue of one register tile with raw pointers: `bias` at the tile's first column,
-/// `grad_of` at the tile's first entry with row stride `ld_grad` (null when absent).
+/// `grad_of` at the tile's first entry with row stride `ld_grad` (null when absent); with
+/// `accumulate` the sums start from the tile's stored entries (the previous `k` block's raw
+/// sums) instead of zero.
 #[derive(Clone, Copy)]
 struct Tile {
     bias: *const f32,
     relu: bool,
     grad_of: *const f32,
     ld_grad: usize,
+    accumulate: bool,
+}
+
+impl Tile {
+    /// A tile of a block that is not the last: raw sums, no epilogue.
+    const RAW: Tile = Tile {
+        bias: std::ptr::null(),
+        relu: false,
+        grad_of: std::ptr::null(),
+        ld_grad: 0,
+        accumulate: false,
+    };
 }
 
 /// A tile's rows of `A`: element `(i, kk)` at `ptr[i * ri + kk * rk]`.
@@ -218,14 +253,14 @@ trait Tiles {
     /// `ceil(n / NR) * k * NR` floats; `NR` floats are a multiple of 64 bytes or `NR` is 16.
     unsafe fn pack_b(b: ArrayView2<f32>, dst: *mut f32);
 
-    /// One `rows x NR` tile of `C` over the whole `k`: `b` is the packed panel (`k x NR`), `c`
-    /// the tile's first entry with row stride `ldc`; only the first `cols` columns are stored,
-    /// with the epilogue `t`.
+    /// One `rows x NR` tile of `C` over `k` (a block's): `b` is the packed panel (`k x NR`),
+    /// `c` the tile's first entry with row stride `ldc` (read first with `t.accumulate`); only
+    /// the first `cols` columns are stored, with the epilogue `t`.
     ///
     /// # Safety
     /// The CPU supports the instruction set; `1 <= rows <= MR`, `1 <= cols <= NR`; `a` is valid
     /// for reads of `rows x k` elements, `b` (aligned as `pack_b` leaves it) for `k x NR`
-    /// floats, `c` for writes of `rows` rows of `cols` floats at stride `ldc`; `t`'s pointers
+    /// floats, `c` for reads and writes of `rows` rows of `cols` floats at stride `ldc`; `t`'s pointers
     /// are null or valid for `cols` floats (bias) and `rows` rows of `cols` floats at stride
     /// `ld_grad` (grad_of).
     #[allow(clippy::too_many_arguments)]
@@ -270,12 +305,13 @@ trait Tiles {
 /// # Safety
 /// The CPU supports `T`'s instruction set; `b.nrows() == a.ncols()`, `c` is `a.nrows() x
 /// b.ncols()` in standard layout, `epi.bias` (if any) has `b.ncols()` entries and
-/// `epi.relu_grad_of` (if any) has `c`'s shape.
+/// `epi.relu_grad_of` (if any) has `c`'s shape; `k` is cut into blocks of `k_block` entries.
 unsafe fn tiled<T: Tiles>(
     a: ArrayView2<f32>,
     b: ArrayView2<f32>,
     c: &mut ArrayViewMut2<f32>,
     epi: Epilogue,
+    k_block: usize,
 ) {
     let (m, k) = a.dim();
     let n = b.ncols();
@@ -305,7 +341,7 @@ unsafe fn tiled<T: Tiles>(
                 relu_grad_of: None,
                 ..epi
             };
-            tiled::<T>(a, b, c, plain);
+            tiled::<T>(a, b, c, plain, k_block);
             let only_grad = Epilogue {
                 bias: None,
                 relu: false,
@@ -317,51 +353,71 @@ unsafe fn tiled<T: Tiles>(
         None => (std::ptr::null(), 0),
     };
     let panels = n.div_ceil(T::NR);
+    let kc = k_block.clamp(1, k);
     let cptr = c.as_mut_ptr();
     PACKS.with_borrow_mut(|p| {
-        let bp = floats(&mut p.b, panels * k * T::NR);
-        T::pack_b(b, bp);
-        let ap = floats(&mut p.a, T::MR * k);
-        for i0 in (0..m).step_by(T::MR) {
-            let rows = T::MR.min(m - i0);
-            // The kernels broadcast one element of A at a time: rows strided in memory are as
-            // good as packed ones, so only A with neither stride 1 is packed. The row block stays
-            // in L1 while the panels of B stream past.
-            let block = if acs == 1 && ars > 0 {
-                Rows {
-                    ptr: a.as_ptr().offset(i0 as isize * ars),
-                    ri: ars as usize,
-                    rk: 1,
-                }
-            } else if ars == 1 && acs > 0 {
-                Rows {
-                    ptr: a.as_ptr().add(i0),
-                    ri: 1,
-                    rk: acs as usize,
-                }
-            } else {
-                pack_a(a, i0, rows, ap);
-                Rows {
-                    ptr: ap,
-                    ri: 1,
-                    rk: rows,
-                }
-            };
-            for pj in 0..panels {
-                let j0 = pj * T::NR;
-                let cols = T::NR.min(n - j0);
-                let tile = Tile {
-                    bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr().add(j0)),
-                    relu: epi.relu,
-                    grad_of: if grad_of.is_null() {
-                        grad_of
-                    } else {
-                        grad_of.add(i0 * ld_grad + j0)
-                    },
-                    ld_grad,
+        let bp = floats(&mut p.b, panels * kc * T::NR);
+        let ap = floats(&mut p.a, T::MR * kc);
+        for k0 in (0..k).step_by(kc) {
+            let kb = kc.min(k - k0);
+            let last = k0 + kb == k;
+            T::pack_b(b.slice(ndarray::s![k0..k0 + kb, ..]), bp);
+            let a = a.slice(ndarray::s![.., k0..k0 + kb]);
+            for i0 in (0..m).step_by(T::MR) {
+                let rows = T::MR.min(m - i0);
+                // The kernels broadcast one element of A at a time: rows strided in memory are
+                // as good as packed ones, so only A with neither stride 1 is packed. The row
+                // block stays in L1 while the panels of B's block (in L2) pass it.
+                let block = if acs == 1 && ars > 0 {
+                    Rows {
+                        ptr: a.as_ptr().offset(i0 as isize * ars),
+                        ri: ars as usize,
+                        rk: 1,
+                    }
+                } else if ars == 1 && acs > 0 {
+                    Rows {
+                        ptr: a.as_ptr().add(i0),
+                        ri: 1,
+                        rk: acs as usize,
+                    }
+                } else {
+                    pack_a(a, i0, rows, ap);
+                    Rows {
+                        ptr: ap,
+                        ri: 1,
+                        rk: rows,
+                    }
                 };
-                let bpanel = bp.add(pj * k * T::NR);
-                T::tile(rows, k, block, bpanel, cptr.add(i0 * n + j0), n, cols, tile);
+                for pj in 0..panels {
+                    let j0 = pj * T::NR;
+                    let cols = T::NR.min(n - j0);
+                    let epilogue = Tile {
+                        bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr().add(j0)),
+                        relu: epi.relu,
+                        grad_of: if grad_of.is_null() {
+                            grad_of
+                        } else {
+                            grad_of.add(i0 * ld_grad + j0)
+                        },
+                        ld_grad,
+                        accumulate: false,
+                    };
+                    let tile = Tile {
+                        accumulate: k0 > 0,
+                        ..if last { epilogue } else { Tile::RAW }
+                    };
+                    let bpanel = bp.add(pj * kb * T::NR);
+                    T::tile(
+                        rows,
+                        kb,
+                        block,
+                        bpanel,
+                        cptr.add(i0 * n + j0),
+                        n,
+                        cols,
+                        tile,
+                    );
+                }
             }
         }
     });
@@ -573,7 +629,15 @@ mod avx512 {
         cols: usize,
         t: Tile,
     ) {
+        let masks = [lane_mask(cols), lane_mask(cols.saturating_sub(16))];
         let mut acc = [[_mm512_setzero_ps(); 2]; R];
+        if t.accumulate {
+            for (i, acc) in acc.iter_mut().enumerate() {
+                for h in 0..2 {
+                    acc[h] = _mm512_maskz_loadu_ps(masks[h], c.add(i * ldc + 16 * h));
+                }
+            }
+        }
         for kk in 0..k {
             let b0 = _mm512_load_ps(b.add(kk * NR));
             let b1 = _mm512_load_ps(b.add(kk * NR + 16));
@@ -584,7 +648,6 @@ mod avx512 {
                 acc[1] = _mm512_fmadd_ps(ai, b1, acc[1]);
             }
         }
-        let masks = [lane_mask(cols), lane_mask(cols.saturating_sub(16))];
         let zero = _mm512_setzero_ps();
         for (i, acc) in acc.iter().enumerate() {
             let row = c.add(i * ldc);
@@ -821,7 +884,7 @@ mod avx2 {
     }
 
     /// [`Tiles::tile`] for `R` rows: every entry of the tile is one FMA chain over `k` in order,
-    /// from zero (as in the AVX-512 kernel, so both give the same bits).
+    /// from zero or the stored sums (as in the AVX-512 kernel, so both give the same bits).
     ///
     /// # Safety
     /// As [`Tiles::tile`] with `rows = R`.
@@ -836,7 +899,15 @@ mod avx2 {
         cols: usize,
         t: Tile,
     ) {
+        let lanes = [cols.min(8), cols.saturating_sub(8)];
         let mut acc = [[_mm256_setzero_ps(); 2]; R];
+        if t.accumulate {
+            for (i, acc) in acc.iter_mut().enumerate() {
+                for h in 0..2 {
+                    acc[h] = load_first(c.add(i * ldc + 8 * h), lanes[h]);
+                }
+            }
+        }
         for kk in 0..k {
             let b0 = _mm256_load_ps(b.add(kk * NR));
             let b1 = _mm256_load_ps(b.add(kk * NR + 8));
@@ -847,7 +918,6 @@ mod avx2 {
                 acc[1] = _mm256_fmadd_ps(ai, b1, acc[1]);
             }
         }
-        let lanes = [cols.min(8), cols.saturating_sub(8)];
         let zero = _mm256_setzero_ps();
         for (i, acc) in acc.iter().enumerate() {
             let row = c.add(i * ldc);
@@ -1213,6 +1283,36 @@ mod tests {
                             chain.to_bits(),
                             "{kernel:?} {m}x{k}x{n} [{i},{j}]"
                         );
+                    }
+                }
+            }
+        }
+    }
+
+    /// Cutting `k` into blocks changes no bit: a tile's raw sums are stored after a block and
+    /// reloaded for the next, with the epilogue only after the last.
+    #[test]
+    fn the_k_blocking_leaves_every_bit_as_one_block_gives_it() {
+        for kernel in simd_kernels() {
+            for &(m, k, n) in &[(13, 40, 21), (7, 33, 40), (19, 600, 17)] {
+                for ta in [false, true] {
+                    for tb in [false, true] {
+                        let (a_store, b_store) = operands(m, k, n, ta, tb);
+                        let (a, b) = (view(&a_store, ta), view(&b_store, tb));
+                        for_each_epilogue(m, n, |epi| {
+                            let mut whole = Array2::from_elem((m, n), f32::NAN);
+                            gemm_in_blocks(kernel, a, b, &mut whole.view_mut(), epi, usize::MAX);
+                            for k_block in [1, 5, 16, K_BLOCK] {
+                                let mut c = Array2::from_elem((m, n), f32::NAN);
+                                gemm_in_blocks(kernel, a, b, &mut c.view_mut(), epi, k_block);
+                                let bits = |x: &Array2<f32>| x.mapv(f32::to_bits);
+                                assert_eq!(
+                                    bits(&c),
+                                    bits(&whole),
+                                    "{kernel:?} {m}x{k}x{n} tA={ta} tB={tb} k_block={k_block}"
+                                );
+                            }
+                        });
                     }
                 }
             }

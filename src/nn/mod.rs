@@ -20,7 +20,7 @@
 
 pub mod adam;
 pub mod checkpoint;
-mod gemm;
+pub(crate) mod gemm;
 pub mod loss;
 pub mod mlp;
 pub mod network;
