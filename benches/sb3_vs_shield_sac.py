@@ -45,6 +45,13 @@ def arguments():
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--reward-scale", type=float, default=0.01)
     p.add_argument("--sb3-lr", type=float, default=3e-4)
+    p.add_argument(
+        "--our-lr",
+        type=float,
+        default=None,
+        help="also give our SAC this one learning rate (sac.actor_lr, value_lr, q_lr), as SB3 has",
+    )
+    p.add_argument("--skip-sb3", action="store_true", help="only our cells")
     p.add_argument("--ssa-drl", default=str(ROOT / "target/release/ssa-drl"))
     p.add_argument("--results", default=None, help="results folder of our cells (default: temp)")
     p.add_argument("--jobs", type=int, default=1, help="workers for our cells")
@@ -152,11 +159,14 @@ episodes = {episodes}
 execution_episodes = 1
 [training]
 reward_scale = {reward_scale}
-"""
+{sac}"""
 
 
 def our_cells(args, results):
-    """Runs our Shield-SAC cells (the pipeline skips done ones) and reads their episodes."""
+    """Runs our Shield-SAC cells (the pipeline skips done ones) and reads their episodes; with
+    `--our-lr` in a folder of their own (their keys differ, their partitions do not)."""
+    if args.our_lr is not None:
+        results = results / f"our-lr={args.our_lr}"
     with tempfile.TemporaryDirectory() as tmp:
         pipeline = Path(tmp) / "sb3-comparison.toml"
         pipeline.write_text(
@@ -166,6 +176,9 @@ def our_cells(args, results):
                 seeds=list(args.seeds),
                 episodes=args.episodes,
                 reward_scale=args.reward_scale,
+                sac=""
+                if args.our_lr is None
+                else f"[sac]\nactor_lr = {args.our_lr}\nvalue_lr = {args.our_lr}\nq_lr = {args.our_lr}\n",
             )
         )
         subprocess.run(
@@ -206,11 +219,13 @@ def main():
     ours = our_cells(args, results)
     table = []
     for seed in args.seeds:
-        for who, (execution, training, train_s) in (
-            ("ssa-drl Shield-SAC", ours[seed]),
-            ("SB3 SAC + ShieldWrapper", sb3_cell(args.section, args.episodes, seed,
-                                                 args.reward_scale, args.sb3_lr)),
-        ):
+        ours_name = "ssa-drl Shield-SAC" + ("" if args.our_lr is None else f" lr {args.our_lr}")
+        runs = [(ours_name, ours[seed])]
+        if not args.skip_sb3:
+            runs.append(("SB3 SAC + ShieldWrapper",
+                         sb3_cell(args.section, args.episodes, seed, args.reward_scale,
+                                  args.sb3_lr)))
+        for who, (execution, training, train_s) in runs:
             table.append(dict(agent=who, seed=seed, **execution,
                               training_protects=training["protects"],
                               training_overspeed=training["overspeed"], training_wall_s=train_s))

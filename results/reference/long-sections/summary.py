@@ -92,3 +92,25 @@ markdown(
            count(*) filter (where within_1) as within_30_s_at_1
     from pairs""",
 )
+
+markdown(
+    "At the default reward scale (0.01), every seed: within the schedule + 30 s per section",
+    f"""
+    with cells as (
+        select e.section, e.algo, e.seed, avg(e.running_time_s) - s.schedule_s as late_s,
+               bool_and(e.stopped and e.running_time_s <= s.schedule_s + {MARGIN_S}) as within
+        from episodes e join schedule s using (section)
+        where e.phase = 'execution' and e.training_reward_scale::double < 0.5
+        group by e.section, e.algo, e.seed, s.schedule_s)
+    select section,
+           string_agg(case when algo = 'sac' then format('{{}}: {{:+.1f}} s', seed, late_s) end,
+                      ', ' order by seed) as sac_late_by_seed,
+           string_agg(case when algo = 'ddpg' then format('{{}}: {{:+.1f}} s', seed, late_s) end,
+                      ', ' order by seed) as ddpg_late_by_seed,
+           count(distinct seed) as seeds,
+           count(distinct seed) filter (where within) as seeds_with_an_algorithm_within,
+           count(*) filter (where within) as cells_within, count(*) as cells
+    from cells
+    group by section
+    order by section""",
+)
