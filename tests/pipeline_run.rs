@@ -330,6 +330,33 @@ fn ctrl_c_stops_cleanly_and_the_next_run_finishes_the_rest() {
     assert_eq!(deterministic_rows(&results), deterministic_rows(&reference));
 }
 
+/// `--drain-after`: no cell starts after the drain time, the running ones finish (none is left
+/// running or interrupted), the exit is non-zero while cells are left, and the next run
+/// finishes them to the same results as one run.
+#[test]
+fn a_drained_run_finishes_what_it_started_and_the_next_run_the_rest() {
+    let dir = temp_dir("drain");
+    let pipeline = write_pipeline(&dir, &EIGHT, &["flat-out", "switching:700"], &[1, 2], 4, "");
+    let results = dir.join("r");
+    let none = run_pipeline(&pipeline, &results, &["--drain-after", "0"]);
+    assert!(!none.status.success(), "cells are left: not a success");
+    let first = stdout(&none);
+    assert!(first.contains(" 0 ran") && first.contains("32 not started"), "{first}");
+    assert!(!results.exists() || !all_files(&results).iter().any(|f| f.ends_with("_cell.toml")));
+    let some = run_pipeline(&pipeline, &results, &["--drain-after", "0.002", "--jobs", "2"]);
+    let summary = stdout(&some);
+    assert!(summary.contains(" 0 interrupted"), "{summary}");
+    for state in all_files(&results).iter().filter(|f| f.ends_with("_cell.toml")) {
+        let text = std::fs::read_to_string(results.join(state)).unwrap();
+        assert!(text.contains("status = \"done\""), "{}: {text}", state.display());
+    }
+    let rest = run_pipeline_ok(&pipeline, &results, &[]);
+    assert!(rest.contains("32 cells"), "{rest}");
+    let reference = dir.join("reference");
+    run_pipeline_ok(&pipeline, &reference, &["--jobs", "1"]);
+    assert_eq!(deterministic_rows(&results), deterministic_rows(&reference));
+}
+
 #[test]
 fn an_invalid_pipeline_fails_with_its_file_and_key_and_writes_nothing() {
     let dir = temp_dir("invalid");

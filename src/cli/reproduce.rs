@@ -13,7 +13,7 @@ use ssa_drl::pipeline::reproduce::{claim, Profile};
 use ssa_drl::pipeline::run::decisions;
 use ssa_drl::pipeline::{run_plan, Plan, Rerun, RunOptions, Shard};
 
-use super::run::{jobs_or_cores, print_failures, stop_on_ctrl_c, Tally};
+use super::run::{drain_at, jobs_or_cores, print_failures, stop_on_ctrl_c, Tally};
 
 #[derive(Debug, clap::Args)]
 pub struct ReproduceArgs {
@@ -41,6 +41,10 @@ pub struct ReproduceArgs {
     /// No progress bars: one log line per finished cell.
     #[arg(long)]
     quiet: bool,
+    /// Start no new cell after this many minutes; the running ones finish (a chunk of a long
+    /// run that loses no computed cell). The cells not started are listed; the exit is non-zero.
+    #[arg(long, value_name = "MINUTES")]
+    drain_after: Option<f64>,
 }
 
 pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
@@ -71,6 +75,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
     if let Some(note) = claim(&results, args.profile)? {
         println!("note: {note}");
     }
+    let drain = drain_at(args.drain_after)?;
     let stop = stop_on_ctrl_c()?;
     let opts = RunOptions {
         results: results.clone(),
@@ -79,8 +84,9 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
         rerun,
         shard,
         stop: &stop,
+        drain_at: drain,
     };
-    let mut missing = Vec::new();
+    let (mut missing, mut drained) = (Vec::new(), false);
     for (path, plan) in &experiments {
         if stop.load(Ordering::SeqCst) {
             missing.push(format!("{}: not started (interrupted)", plan.name));
@@ -89,32 +95,44 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<ExitCode> {
         match run_plan(plan, &opts) {
             Ok(outcomes) => {
                 let tally = Tally::of(&outcomes);
+                drained |= tally.not_started > 0;
                 println!("{}: {}", plan.name, tally.line(shard));
                 print_failures(plan, &outcomes);
                 if !tally.complete() {
                     missing.push(format!(
-                        "{}: {} failed, {} failed before, {} interrupted",
-                        plan.name, tally.failed, tally.failed_before, tally.interrupted
+                        "{}: {} failed, {} failed before, {} interrupted, {} not started (drain)",
+                        plan.name,
+                        tally.failed,
+                        tally.failed_before,
+                        tally.interrupted,
+                        tally.not_started
                     ));
                 }
             }
             Err(e) => missing.push(format!("{}: {e}", path.display())),
         }
     }
-    finish(&results, &experiments[0].1, shard, &stop, missing)
+    finish(&results, &experiments[0].1, shard, &stop, drained, missing)
 }
 
-/// The report over the whole tree (not for a shard, not after Ctrl-C), then what is missing.
+/// The report over the whole tree (not for a shard, not after Ctrl-C or a drain), then what is
+/// missing.
 fn finish(
     results: &Path,
     basic: &Plan,
     shard: Shard,
     stop: &std::sync::atomic::AtomicBool,
+    drained: bool,
     missing: Vec<String>,
 ) -> anyhow::Result<ExitCode> {
     if shard.count > 1 {
         println!(
             "note: report skipped for a shard: run `ssa-drl report {}` once every shard is done",
+            results.display()
+        );
+    } else if drained {
+        println!(
+            "note: report skipped after the drain: the next run, or `ssa-drl report {}`",
             results.display()
         );
     } else if !stop.load(Ordering::SeqCst) {

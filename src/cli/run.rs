@@ -22,6 +22,10 @@ pub struct RunArgs {
     /// No progress bars: one log line per finished cell.
     #[arg(long)]
     quiet: bool,
+    /// Start no new cell after this many minutes; the running ones finish (a chunk of a long
+    /// run that loses no computed cell). The cells not started are listed; the exit is non-zero.
+    #[arg(long, value_name = "MINUTES")]
+    drain_after: Option<f64>,
 }
 
 /// What `run` and `plan` share: where results are and which cells are selected.
@@ -71,6 +75,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         rerun,
         shard,
         stop: &stop,
+        drain_at: drain_at(args.drain_after)?,
     };
     let outcomes = run_plan(&plan, &opts)?;
     let tally = Tally::of(&outcomes);
@@ -86,7 +91,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             "note: report skipped for a shard: run `ssa-drl report {}` once every shard is done",
             results.display()
         );
-    } else if tally.interrupted == 0 && tally.done + tally.skipped > 0 {
+    } else if tally.interrupted + tally.not_started == 0 && tally.done + tally.skipped > 0 {
         super::report::report(
             &results,
             &plan.line,
@@ -109,6 +114,18 @@ pub fn shard_or_env(shard: Option<Shard>) -> anyhow::Result<Shard> {
             .context("reading the shard from the environment")?
             .unwrap_or(Shard::ALL),
     })
+}
+
+/// `--drain-after MINUTES` as an instant from now.
+pub fn drain_at(minutes: Option<f64>) -> anyhow::Result<Option<std::time::Instant>> {
+    let Some(m) = minutes else { return Ok(None) };
+    anyhow::ensure!(
+        m.is_finite() && m >= 0.0,
+        "--drain-after: {m} must be a non-negative number of minutes"
+    );
+    Ok(Some(
+        std::time::Instant::now() + std::time::Duration::from_secs_f64(m * 60.0),
+    ))
 }
 
 /// `--jobs`, else the number of cores.
@@ -142,6 +159,7 @@ pub struct Tally {
     pub failed: usize,
     pub failed_before: usize,
     pub interrupted: usize,
+    pub not_started: usize,
 }
 
 impl Tally {
@@ -154,18 +172,19 @@ impl Tally {
             failed: count(&|o| matches!(o, Outcome::Failed(_))),
             failed_before: count(&|o| *o == Outcome::Skipped(Decision::SkipFailed)),
             interrupted: count(&|o| *o == Outcome::Interrupted),
+            not_started: count(&|o| *o == Outcome::NotStarted),
         }
     }
 
     /// Every selected cell is done.
     pub fn complete(&self) -> bool {
-        self.failed + self.failed_before + self.interrupted == 0
+        self.failed + self.failed_before + self.interrupted + self.not_started == 0
     }
 
     pub fn line(&self, shard: Shard) -> String {
         format!(
             "{} cells (shard {}/{}): {} ran, {} already done, {} failed, {} failed before \
-             (skipped), {} interrupted",
+             (skipped), {} interrupted, {} not started (drain)",
             self.mine,
             shard.index,
             shard.count,
@@ -173,7 +192,8 @@ impl Tally {
             self.skipped,
             self.failed,
             self.failed_before,
-            self.interrupted
+            self.interrupted,
+            self.not_started
         )
     }
 }

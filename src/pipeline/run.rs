@@ -3,12 +3,13 @@
 //! (`running`), its four tables (each atomically), its state (`done`) and `_SUCCESS` last, so a
 //! killed run leaves every file whole and the next run resumes the unfinished cells. A stop
 //! request (Ctrl-C) lets running cells end at their next episode boundary without writing
-//! anything, and starts no new cell.
+//! anything, and starts no new cell. A drain time ([`RunOptions::drain_at`]) starts no new cell
+//! after it and lets the running ones finish: a chunk of a long run that loses nothing.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
-use std::time::{Duration, SystemTime};
+use std::time::{Duration, Instant, SystemTime};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rand_chacha::ChaCha8Rng;
@@ -105,6 +106,14 @@ pub struct RunOptions<'a> {
     pub shard: Shard,
     /// Set by the Ctrl-C handler.
     pub stop: &'a AtomicBool,
+    /// No cell starts after this instant; running cells finish (`--drain-after`).
+    pub drain_at: Option<Instant>,
+}
+
+impl RunOptions<'_> {
+    fn draining(&self) -> bool {
+        self.drain_at.is_some_and(|t| Instant::now() >= t)
+    }
 }
 
 /// How one cell ended.
@@ -114,6 +123,8 @@ pub enum Outcome {
     Done,
     Failed(String),
     Interrupted,
+    /// Not started: the drain time had passed (`--drain-after`); the next run starts it.
+    NotStarted,
     /// Not this shard's cell.
     OtherShard,
 }
@@ -151,6 +162,8 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<Vec<Outcome>, Pipeline
                 let cell = &plan.cells[i];
                 let outcome = if opts.stop.load(Ordering::Relaxed) {
                     Outcome::Interrupted
+                } else if opts.draining() {
+                    Outcome::NotStarted
                 } else {
                     run_cell(
                         plan,
