@@ -341,14 +341,33 @@ fn a_drained_run_finishes_what_it_started_and_the_next_run_the_rest() {
     let none = run_pipeline(&pipeline, &results, &["--drain-after", "0"]);
     assert!(!none.status.success(), "cells are left: not a success");
     let first = stdout(&none);
-    assert!(first.contains(" 0 ran") && first.contains("32 not started"), "{first}");
-    assert!(!results.exists() || !all_files(&results).iter().any(|f| f.ends_with("_cell.toml")));
-    let some = run_pipeline(&pipeline, &results, &["--drain-after", "0.002", "--jobs", "2"]);
+    assert!(
+        first.contains(" 0 ran") && first.contains("32 not started"),
+        "{first}"
+    );
+    assert!(
+        !results.exists()
+            || !all_files(&results)
+                .iter()
+                .any(|f| f.ends_with("_cell.toml"))
+    );
+    let some = run_pipeline(
+        &pipeline,
+        &results,
+        &["--drain-after", "0.002", "--jobs", "2"],
+    );
     let summary = stdout(&some);
     assert!(summary.contains(" 0 interrupted"), "{summary}");
-    for state in all_files(&results).iter().filter(|f| f.ends_with("_cell.toml")) {
+    for state in all_files(&results)
+        .iter()
+        .filter(|f| f.ends_with("_cell.toml"))
+    {
         let text = std::fs::read_to_string(results.join(state)).unwrap();
-        assert!(text.contains("status = \"done\""), "{}: {text}", state.display());
+        assert!(
+            text.contains("status = \"done\""),
+            "{}: {text}",
+            state.display()
+        );
     }
     let rest = run_pipeline_ok(&pipeline, &results, &[]);
     assert!(rest.contains("32 cells"), "{rest}");
