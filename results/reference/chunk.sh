@@ -7,8 +7,8 @@
 #   results/reference/chunk.sh paper 50            # from the repository root, in the background:
 #   setsid nohup results/reference/chunk.sh paper 50 > chunk.log 2>&1 &
 #
-# SSA_DRL_BIN (default target/release/ssa-drl) is the binary; build it first. The full tree stays
-# untracked under results/reproduce-<PROFILE>/.
+# SSA_DRL_BIN (default target/release/ssa-drl) is the binary; build it first. SSA_DRL_JOBS: the
+# workers (default: the cores). The full tree stays untracked under results/reproduce-<PROFILE>/.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 profile="${1:?usage: chunk.sh PROFILE [MINUTES]}"
@@ -23,7 +23,8 @@ before="$(count "$tree")"
 command="ssa-drl reproduce-all --profile $profile --results $tree --drain-after $minutes --quiet"
 # Non-zero while cells are left: expected for every chunk but the last.
 RUST_MIN_STACK="${RUST_MIN_STACK:-67108864}" "$bin" reproduce-all --profile "$profile" \
-  --results "$tree" --drain-after "$minutes" --quiet || echo "chunk: cells left (exit $?)"
+  --results "$tree" --drain-after "$minutes" --quiet ${SSA_DRL_JOBS:+--jobs "$SSA_DRL_JOBS"} \
+  || echo "chunk: cells left (exit $?)"
 after="$(count "$tree")"
 if [ "$after" -eq "$before" ]; then
   echo "chunk: no cell finished; nothing to publish"
