@@ -70,7 +70,7 @@ fn a_published_tree_is_slim_and_rebuilds_the_same_report() {
         "up-1",
     ]));
     assert!(out.contains("published 6 cells"), "{out}");
-    assert!(out.contains("2 saved models"), "{out}");
+    assert!(out.contains("1 saved models"), "{out}");
 
     let cells: Vec<_> = all_files(&full)
         .into_iter()
@@ -107,9 +107,9 @@ fn a_published_tree_is_slim_and_rebuilds_the_same_report() {
             );
         }
         let model = slim.join(cell).join("model.safetensors");
-        let learned_up_1 = cell.to_string_lossy().contains("section=up-1")
-            && cell.to_string_lossy().contains("algo=sac");
-        assert_eq!(model.is_file(), learned_up_1, "{}", cell.display());
+        let name = cell.to_string_lossy();
+        let ssa_up_1 = name.contains("section=up-1") && name.contains("variant=ssa");
+        assert_eq!(model.is_file(), ssa_up_1, "{}", cell.display());
     }
 
     // Every table of the report is the same from either tree.

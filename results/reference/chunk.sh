@@ -55,7 +55,9 @@ report is under \`figures/reference/$profile/\`. Each chunk was made by
 |---|---|---|---|---|---|
 EOF
 fi
-echo "| $(date -u '+%Y-%m-%d %H:%M') | $((after - before)) more: $after of $total (started $started) | \`$command\` | $(git rev-parse --short HEAD) | $model | $machine |" >> "$readme"
+# The commit the binary was built from: SSA_DRL_COMMIT, else this checkout's.
+commit="${SSA_DRL_COMMIT:-$(git rev-parse --short HEAD)}"
+echo "| $(date -u '+%Y-%m-%d %H:%M') | $((after - before)) more: $after of $total (started $started) | \`$command\` | $commit | $model | $machine |" >> "$readme"
 git add "$run" "figures/reference/$profile"
 git commit -q -m "$profile campaign: $after of $total cells"
 echo "chunk: committed $after of $total cells"

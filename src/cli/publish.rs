@@ -13,8 +13,8 @@ pub struct PublishArgs {
     /// Folder to publish into (created; cells already there unchanged are skipped).
     #[arg(long, value_name = "DIR")]
     to: PathBuf,
-    /// Sections whose basic-experiment cells keep their saved model (default: the sources of the
-    /// transfer and robustness experiments). `--models ""` keeps none.
+    /// Sections whose basic-experiment SSA-DRL cells keep their saved model (default: the
+    /// sources of the transfer and robustness experiments). `--models ""` keeps none.
     #[arg(
         long,
         value_name = "SECTIONS",

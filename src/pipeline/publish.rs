@@ -35,7 +35,9 @@ const ROOT_FILES: [&str; 1] = ["_reproduce.toml"];
 /// Which finished cells keep their saved model.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ModelSelection {
-    /// Sections (`up-8`) whose basic-experiment cells of seed [`ModelSelection::seed`] keep it.
+    /// Sections (`up-8`) whose basic-experiment SSA-DRL cells of seed
+    /// [`ModelSelection::seed`] keep it: the variant the transfer and robustness experiments
+    /// deploy (a SAC checkpoint is about 10 MB, so the other variants' are left out).
     pub sections: Vec<String>,
     pub seed: u64,
 }
@@ -44,6 +46,7 @@ impl ModelSelection {
     fn keeps(&self, rel: &Path) -> bool {
         let is = |key: &str, value: &str| partition(rel, key).as_deref() == Some(value);
         is("experiment", "basic")
+            && is("variant", "ssa")
             && is("seed", &self.seed.to_string())
             && self.sections.iter().any(|s| is("section", s))
     }
@@ -271,7 +274,7 @@ mod tests {
     use arrow_array::{DictionaryArray, StringArray};
 
     #[test]
-    fn models_are_kept_for_the_chosen_sections_and_seed_of_the_basic_experiment() {
+    fn models_are_kept_for_the_ssa_cells_of_the_chosen_sections_and_seed_of_the_basic_experiment() {
         let m = ModelSelection {
             sections: vec!["up-8".into(), "down-1".into()],
             seed: 1,
@@ -281,7 +284,13 @@ mod tests {
             "experiment=basic/algo=sac/variant=ssa/section=up-8/seed=1"
         )));
         assert!(m.keeps(&p(
+            "experiment=basic/algo=ddpg/variant=ssa/section=down-1/seed=1"
+        )));
+        assert!(!m.keeps(&p(
             "experiment=basic/algo=ddpg/variant=drl/section=down-1/seed=1"
+        )));
+        assert!(!m.keeps(&p(
+            "experiment=basic/algo=sac/variant=shield/section=up-8/seed=1"
         )));
         assert!(!m.keeps(&p(
             "experiment=basic/algo=sac/variant=ssa/section=up-8/seed=2"
