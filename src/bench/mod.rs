@@ -495,7 +495,7 @@ fn k_blocking_measurements(peak: Option<f64>) -> Vec<Measurement> {
             ("k in one block", usize::MAX),
         ] {
             let name = format!("mu-hat weight gradient 256x{rows}x256 ({kernel:?}), {label}");
-            let mut m = measure_ns(&name, 40, 5, || {
+            let m = measure_ns(&name, 40, 5, || {
                 gemm_in_blocks(
                     kernel,
                     x.t(),
@@ -506,11 +506,8 @@ fn k_blocking_measurements(peak: Option<f64>) -> Vec<Measurement> {
                 );
                 black_box(&dw);
             });
-            m.note = rate(flops, m.median, peak);
-            m.unit = "us";
-            m.median /= 1e3;
-            m.p99 /= 1e3;
-            out.push(m);
+            let note = rate(flops, m.median, peak);
+            out.push(Measurement { note, ..in_us(m) });
         }
     }
     out
