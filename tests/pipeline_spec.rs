@@ -569,6 +569,11 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
             "unknown variant `always`, expected `beats-actor` or `epsilon-hat`",
         ),
         (
+            "[ssa]\ndemonstration = \"expert\"",
+            "ssa.demonstration",
+            "unknown variant `expert`, expected `none` or `optimal`",
+        ),
+        (
             "[shield]\naction_levels = 1",
             "shield.action_levels",
             "at least 2",

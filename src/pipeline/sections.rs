@@ -25,7 +25,7 @@ use crate::agents::{DdpgConfig, SacConfig};
 use crate::nn::Backend;
 pub(super) use crate::settings::{problem, Checked, Problem};
 use crate::shield::{Monitor, ShieldConfig, Spec};
-use crate::ssa::settings::{SsaSectionConfig, TrainingSectionConfig};
+use crate::ssa::settings::{Demonstration, SsaSectionConfig, TrainingSectionConfig};
 pub use crate::ssa::settings::{SsaSettings, TrainingSettings, TreeDepth};
 use crate::ssa::training::TrainingConfig;
 use crate::ssa::SsaConfig;
@@ -195,7 +195,13 @@ impl CellHyper {
             imitation: s.imitation,
             imitation_hidden: s.actor_hidden.clone(),
             record_training_every: t.record_every,
+            demonstration: None,
         }
+    }
+
+    /// `ssa.demonstration`: what the runner solves for [`SsaConfig::demonstration`].
+    pub fn demonstration(&self) -> Demonstration {
+        self.resolved.ssa.demonstration
     }
 }
 

@@ -285,6 +285,10 @@ pub struct SsaConfig {
     pub imitation_hidden: Vec<usize>,
     /// Keep the per-step records of every this-many-th training episode (0: none).
     pub record_training_every: u32,
+    /// Actions driven behind the shield before the first training episode (`ssa`: the
+    /// trajectory is offered to D-hat like a training episode's; not in the paper, see
+    /// [`settings::Demonstration`]). The caller solves them; this module does not know how.
+    pub demonstration: Option<Vec<f64>>,
 }
 
 impl Default for SsaConfig {
@@ -298,6 +302,7 @@ impl Default for SsaConfig {
             imitation: ImitationConfig::default(),
             imitation_hidden: crate::agents::PAPER_HIDDEN.to_vec(),
             record_training_every: 50,
+            demonstration: None,
         }
     }
 }
@@ -681,6 +686,11 @@ pub fn run(
     let mut mu_hat = MlpActor::new(OBS_DIM, &config.imitation_hidden, actor_lr, rng);
     let mut d_hat = BestTrajectories::new(&config.imitation);
     let mut lp = Loop::new(shield, variant, rng);
+    if let (Variant::Ssa, Some(actions)) = (variant, &config.demonstration) {
+        if let Some(demonstration) = drive_demonstration(&lp, actions)? {
+            d_hat.offer(demonstration);
+        }
+    }
     let start = Instant::now();
     let mut training = Vec::with_capacity(config.training.episodes as usize);
     let mut total_steps = 0u64;
@@ -935,6 +945,28 @@ fn fresh_episode_check(
 /// The noise-free action of step `s` for D-hat's noise floor: the agent's deterministic action
 /// where the shield accepts it, else the executed safe action. No RNG is drawn, so recording it
 /// leaves the run unchanged.
+/// The episode number D-hat's demonstration trajectory carries (it precedes training).
+pub const DEMONSTRATION_EPISODE: u64 = u64::MAX;
+
+/// Drives `actions` from the start behind the shield (`lambda_S` replaces a rejected one): the
+/// demonstration D-hat is seeded with, if it reaches the stop. Its noise-free action is the
+/// executed one (no exploration noise).
+fn drive_demonstration(lp: &Loop, actions: &[f64]) -> Result<Option<Trajectory>, SsaError> {
+    let mut trajectory = Trajectory::new(OBS_DIM, DEMONSTRATION_EPISODE);
+    let mut s = lp.shield.initial_state();
+    for &proposed in actions {
+        if s.env.done {
+            break;
+        }
+        let obs = lp.norm.observe(&s.env);
+        let decision = lp.shield.decide(&s, proposed)?;
+        let executed = decision.action as f32;
+        trajectory.push(&obs, executed, executed, decision.checked.step.reward.total);
+        s = decision.checked.next;
+    }
+    Ok(s.env.done.then_some(trajectory))
+}
+
 fn noise_free_action(
     shield: &Shield,
     agent: &dyn Agent,
@@ -1243,20 +1275,18 @@ mod tests {
         assert!(run.imitation.is_some());
     }
 
-    /// The deployment check runs after every `ssa` training episode; the last one decides what
-    /// execution deploys, and execution records it. Other variants have no check.
-    #[test]
-    fn every_ssa_training_episode_records_the_deployment_check() {
-        let shield = shield("up-4");
-        let config = SsaConfig {
+    /// `episodes` training episodes of a small SSA-DRL (N-hat `capacity`, mu-hat one layer of 8),
+    /// warm-up 50 steps, one execution episode.
+    fn small_ssa(episodes: u32, capacity: u32) -> SsaConfig {
+        SsaConfig {
             training: TrainingConfig {
-                episodes: 6,
+                episodes,
                 warmup_steps: 50,
                 ..TrainingConfig::default()
             },
             execution_episodes: 1,
             imitation: ImitationConfig::new(&crate::ssa::additional_actor::ImitationSettings {
-                capacity: 4,
+                capacity,
                 batch_trajectories: 2,
                 deploy_min_trajectories: 2,
                 ..Default::default()
@@ -1264,21 +1294,32 @@ mod tests {
             .unwrap(),
             imitation_hidden: vec![8],
             ..SsaConfig::default()
-        };
-        let go = |variant| {
-            let mut agent = small_sac(2);
-            let mut rng = ChaCha8Rng::seed_from_u64(2);
-            run(
-                &mut agent,
-                &shield,
-                variant,
-                &config,
-                &mut rng,
-                &|| false,
-                &mut |_| {},
-            )
-            .unwrap()
-        };
+        }
+    }
+
+    /// [`small_sac`] (seed 2) through [`run`] with the RNG seeded 2.
+    fn small_sac_run(shield: &Shield, variant: Variant, config: &SsaConfig) -> SsaRun {
+        let mut agent = small_sac(2);
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        run(
+            &mut agent,
+            shield,
+            variant,
+            config,
+            &mut rng,
+            &|| false,
+            &mut |_| {},
+        )
+        .unwrap()
+    }
+
+    /// The deployment check runs after every `ssa` training episode; the last one decides what
+    /// execution deploys, and execution records it. Other variants have no check.
+    #[test]
+    fn every_ssa_training_episode_records_the_deployment_check() {
+        let shield = shield("up-4");
+        let config = small_ssa(6, 4);
+        let go = |variant| small_sac_run(&shield, variant, &config);
         let ssa = go(Variant::Ssa);
         let kept: Vec<u32> = ssa
             .training
@@ -1318,6 +1359,51 @@ mod tests {
             .iter()
             .chain(&shielded.execution)
             .all(|e| e.imitation.is_none() && e.deployed == PolicyKind::Actor));
+    }
+
+    /// `demonstration`: the safe DP profile, driven behind the shield, is in D-hat before the
+    /// first episode (each episode's status keeps one more trajectory than without it); a
+    /// sequence that stops short of the stop is not offered, and `shield` runs ignore it.
+    #[test]
+    fn a_demonstration_is_in_d_hat_before_the_first_episode() {
+        let shield = shield("up-4");
+        let line = Line::shipped();
+        let profile = crate::baselines::optimal::solve(
+            line.section("up-4").unwrap(),
+            line.vehicle(),
+            &crate::baselines::optimal::OptimalConfig::default(),
+        )
+        .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let lp = Loop::new(&shield, Variant::Ssa, &mut rng);
+        let driven = drive_demonstration(&lp, &profile.actions).unwrap().unwrap();
+        assert_eq!(driven.len(), profile.actions.len());
+        assert_eq!(driven.actions(), driven.noise_free());
+        let half = &profile.actions[..profile.actions.len() / 2];
+        assert!(drive_demonstration(&lp, half).unwrap().is_none());
+
+        let go = |variant, demonstration| {
+            let config = SsaConfig {
+                demonstration,
+                ..small_ssa(3, 8)
+            };
+            small_sac_run(&shield, variant, &config)
+        };
+        let kept = |run: &SsaRun| -> Vec<u32> {
+            run.training
+                .iter()
+                .map(|e| e.imitation.unwrap().kept)
+                .collect()
+        };
+        let seeded = go(Variant::Ssa, Some(profile.actions.clone()));
+        assert_eq!(kept(&seeded), [2, 3, 4]);
+        assert_eq!(kept(&go(Variant::Ssa, None)), [1, 2, 3]);
+        let check = seeded.imitation.as_ref().unwrap();
+        assert_eq!(check.errors.mu_hat.len(), 4);
+        let shielded = go(Variant::Shield, Some(profile.actions.clone()));
+        let plain = go(Variant::Shield, None);
+        let key = |r: &SsaRun| -> Vec<_> { r.training.iter().map(|e| e.summary).collect() };
+        assert_eq!(key(&shielded), key(&plain));
     }
 
     #[test]

@@ -163,6 +163,30 @@ pub struct SsaSettings {
     pub deploy_fresh_episode: bool,
     /// Also store a rejected action as a terminal transition (`shield` and `ssa` variants).
     pub store_rejected: bool,
+    /// A trajectory D-hat holds before the first training episode (`none`: the paper's empty
+    /// D-hat). Written into the canonical TOML only when set, so the default leaves cell keys as
+    /// they were.
+    #[serde(skip_serializing_if = "Demonstration::is_none")]
+    pub demonstration: Demonstration,
+}
+
+/// What seeds D-hat before training (`ssa.demonstration`); not in the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Demonstration {
+    /// The paper's Algorithm 2: D-hat starts empty.
+    #[default]
+    None,
+    /// The optimal-control baseline's minimum-energy profile at the scheduled time (the fastest
+    /// profile where the schedule is below it), driven behind the shield: a safe demonstration
+    /// that competes with the agent's trajectories for D-hat's places by its return.
+    Optimal,
+}
+
+impl Demonstration {
+    pub fn is_none(&self) -> bool {
+        *self == Demonstration::None
+    }
 }
 
 /// How deep the searching tree expands ([`DepthRule`] without its numbers, which are
@@ -201,6 +225,7 @@ impl Default for SsaSettings {
             bc_every_agent_updates: i64::from(im.every_agent_updates),
             deploy_fresh_episode: im.fresh_episode_check,
             store_rejected: s.store_rejected,
+            demonstration: Demonstration::None,
         }
     }
 }
@@ -212,6 +237,7 @@ pub struct SsaSectionConfig {
     pub imitation: ImitationConfig,
     pub actor_hidden: Vec<usize>,
     pub store_rejected: bool,
+    pub demonstration: Demonstration,
 }
 
 impl SsaSettings {
@@ -280,6 +306,7 @@ impl SsaSettings {
             imitation,
             actor_hidden: layers("ssa.actor_hidden", &self.actor_hidden)?,
             store_rejected: self.store_rejected,
+            demonstration: self.demonstration,
         })
     }
 }

@@ -23,6 +23,7 @@ use super::{
     RunnerError, TimingRow,
 };
 use crate::agents::Agent;
+use crate::baselines::optimal::{OptimalConfig, OptimalError, Solver, TimeLimit};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Activation, Mlp, MlpSpec};
 use crate::pipeline::cell::{Cell, CellConfig};
@@ -34,6 +35,7 @@ use crate::pipeline::vocabulary::{Algo, Experiment, ExperimentConfig, Variant};
 use crate::shield::Shield;
 use crate::sim::env::TrainEnv;
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
+use crate::ssa::settings::Demonstration;
 use crate::ssa::training::{ObsNormalizer, OBS_DIM};
 use crate::ssa::SsaConfig;
 
@@ -79,6 +81,25 @@ fn ssa_config(ctx: &CellContext) -> SsaConfig {
     config
 }
 
+/// `ssa.demonstration = "optimal"`: the optimal-control baseline's actions in the cell's
+/// environment at the scheduled time, or the fastest profile where the schedule is below it.
+fn demonstration(ctx: &CellContext) -> Result<Option<Vec<f64>>, RunnerError> {
+    if ctx.config.hyper.demonstration() == Demonstration::None {
+        return Ok(None);
+    }
+    let failed = |e: OptimalError| RunnerError::Failed(format!("ssa.demonstration: {e}"));
+    let config = OptimalConfig {
+        env: ctx.config.env.clone(),
+        ..OptimalConfig::default()
+    };
+    let solver = Solver::new(ctx.section, ctx.vehicle, &config).map_err(failed)?;
+    let solution = match solver.solve(config.rules, config.time) {
+        Err(OptimalError::Infeasible { .. }) => solver.solve(config.rules, TimeLimit::MinimumTime),
+        scheduled => scheduled,
+    };
+    Ok(Some(solution.map_err(failed)?.actions))
+}
+
 /// mu-hat's shape under `config` (what [`crate::ssa::MlpActor`] builds).
 fn mu_hat_spec(config: &SsaConfig) -> MlpSpec {
     MlpSpec {
@@ -109,7 +130,10 @@ impl LearnedRunner {
         // verdicts it ignores.
         let shield = Shield::new(ctx.env, &hyper.shield_config())
             .map_err(|e| RunnerError::Failed(e.to_string()))?;
-        let config = ssa_config(ctx);
+        let mut config = ssa_config(ctx);
+        if variant == Variant::Ssa {
+            config.demonstration = demonstration(ctx)?;
+        }
         let stop = || ctx.stop.load(Ordering::Relaxed);
         let mut progress = |n| ctx.episodes_done(n);
         let run = crate::ssa::run(
