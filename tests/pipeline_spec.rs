@@ -574,6 +574,11 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
             "unknown variant `expert`, expected `none` or `optimal`",
         ),
         (
+            "[ssa]\ndemonstration_copies = 21",
+            "ssa.demonstration_copies",
+            "more than D-hat holds (ssa.best_trajectories = 20)",
+        ),
+        (
             "[shield]\naction_levels = 1",
             "shield.action_levels",
             "at least 2",

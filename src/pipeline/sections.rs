@@ -199,9 +199,11 @@ impl CellHyper {
         }
     }
 
-    /// `ssa.demonstration`: what the runner solves for [`SsaConfig::demonstration`].
-    pub fn demonstration(&self) -> Demonstration {
-        self.resolved.ssa.demonstration
+    /// `ssa.demonstration` and `ssa.demonstration_copies`: what the runner solves for
+    /// [`SsaConfig::demonstration`], and how many of D-hat's places it takes.
+    pub fn demonstration(&self) -> (Demonstration, u32) {
+        let s = &self.resolved.ssa;
+        (s.demonstration, s.demonstration_copies)
     }
 }
 

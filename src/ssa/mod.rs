@@ -288,7 +288,15 @@ pub struct SsaConfig {
     /// Actions driven behind the shield before the first training episode (`ssa`: the
     /// trajectory is offered to D-hat like a training episode's; not in the paper, see
     /// [`settings::Demonstration`]). The caller solves them; this module does not know how.
-    pub demonstration: Option<Vec<f64>>,
+    pub demonstration: Option<Demonstrated>,
+}
+
+/// A demonstration for D-hat: the actions to drive, and how many of D-hat's places the
+/// driven trajectory takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Demonstrated {
+    pub actions: Vec<f64>,
+    pub copies: u32,
 }
 
 impl Default for SsaConfig {
@@ -686,9 +694,11 @@ pub fn run(
     let mut mu_hat = MlpActor::new(OBS_DIM, &config.imitation_hidden, actor_lr, rng);
     let mut d_hat = BestTrajectories::new(&config.imitation);
     let mut lp = Loop::new(shield, variant, rng);
-    if let (Variant::Ssa, Some(actions)) = (variant, &config.demonstration) {
-        if let Some(demonstration) = drive_demonstration(&lp, actions)? {
-            d_hat.offer(demonstration);
+    if let (Variant::Ssa, Some(demo)) = (variant, &config.demonstration) {
+        if let Some(trajectory) = drive_demonstration(&lp, &demo.actions)? {
+            for _ in 0..demo.copies {
+                d_hat.offer(trajectory.clone());
+            }
         }
     }
     let start = Instant::now();
@@ -1395,12 +1405,19 @@ mod tests {
                 .map(|e| e.imitation.unwrap().kept)
                 .collect()
         };
-        let seeded = go(Variant::Ssa, Some(profile.actions.clone()));
+        let demo = |copies| {
+            Some(Demonstrated {
+                actions: profile.actions.clone(),
+                copies,
+            })
+        };
+        let seeded = go(Variant::Ssa, demo(1));
         assert_eq!(kept(&seeded), [2, 3, 4]);
         assert_eq!(kept(&go(Variant::Ssa, None)), [1, 2, 3]);
+        assert_eq!(kept(&go(Variant::Ssa, demo(3))), [4, 5, 6]);
         let check = seeded.imitation.as_ref().unwrap();
         assert_eq!(check.errors.mu_hat.len(), 4);
-        let shielded = go(Variant::Shield, Some(profile.actions.clone()));
+        let shielded = go(Variant::Shield, demo(1));
         let plain = go(Variant::Shield, None);
         let key = |r: &SsaRun| -> Vec<_> { r.training.iter().map(|e| e.summary).collect() };
         assert_eq!(key(&shielded), key(&plain));

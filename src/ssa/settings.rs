@@ -168,6 +168,11 @@ pub struct SsaSettings {
     /// they were.
     #[serde(skip_serializing_if = "Demonstration::is_none")]
     pub demonstration: Demonstration,
+    /// How many of D-hat's N-hat places the demonstration takes (1..=N-hat; default 1): with
+    /// N-hat it is all mu-hat imitates until the agent drives a trajectory of a higher return.
+    /// Written into the canonical TOML only when not 1.
+    #[serde(skip_serializing_if = "is_one")]
+    pub demonstration_copies: i64,
 }
 
 /// What seeds D-hat before training (`ssa.demonstration`); not in the paper.
@@ -226,6 +231,7 @@ impl Default for SsaSettings {
             deploy_fresh_episode: im.fresh_episode_check,
             store_rejected: s.store_rejected,
             demonstration: Demonstration::None,
+            demonstration_copies: 1,
         }
     }
 }
@@ -238,9 +244,22 @@ pub struct SsaSectionConfig {
     pub actor_hidden: Vec<usize>,
     pub store_rejected: bool,
     pub demonstration: Demonstration,
+    pub demonstration_copies: u32,
 }
 
 impl SsaSettings {
+    fn demonstration_copies(&self, n_hat: u32) -> Checked<u32> {
+        let key = "ssa.demonstration_copies";
+        let copies = count(key, self.demonstration_copies, 1)?;
+        if copies > n_hat {
+            return Err(problem(
+                key,
+                format!("{copies} is more than D-hat holds (ssa.best_trajectories = {n_hat})"),
+            ));
+        }
+        Ok(copies)
+    }
+
     pub fn resolve(&self, training: &TrainingSectionConfig) -> Checked<SsaSectionConfig> {
         let next_update = self.tree_depth == TreeDepth::NextUpdate;
         let depth = if next_update {
@@ -307,6 +326,7 @@ impl SsaSettings {
             actor_hidden: layers("ssa.actor_hidden", &self.actor_hidden)?,
             store_rejected: self.store_rejected,
             demonstration: self.demonstration,
+            demonstration_copies: self.demonstration_copies(n_hat)?,
         })
     }
 }

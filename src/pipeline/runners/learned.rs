@@ -37,7 +37,7 @@ use crate::sim::env::TrainEnv;
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
 use crate::ssa::settings::Demonstration;
 use crate::ssa::training::{ObsNormalizer, OBS_DIM};
-use crate::ssa::SsaConfig;
+use crate::ssa::{Demonstrated, SsaConfig};
 
 /// SAC or DDPG in the cell's variant with the cell's hyperparameters ([`CellHyper`]; the
 /// paper's defaults unless the pipeline overrides them). The warm-up is
@@ -83,8 +83,9 @@ fn ssa_config(ctx: &CellContext) -> SsaConfig {
 
 /// `ssa.demonstration = "optimal"`: the optimal-control baseline's actions in the cell's
 /// environment at the scheduled time, or the fastest profile where the schedule is below it.
-fn demonstration(ctx: &CellContext) -> Result<Option<Vec<f64>>, RunnerError> {
-    if ctx.config.hyper.demonstration() == Demonstration::None {
+fn demonstration(ctx: &CellContext) -> Result<Option<Demonstrated>, RunnerError> {
+    let (demonstration, copies) = ctx.config.hyper.demonstration();
+    if demonstration == Demonstration::None {
         return Ok(None);
     }
     let failed = |e: OptimalError| RunnerError::Failed(format!("ssa.demonstration: {e}"));
@@ -97,7 +98,10 @@ fn demonstration(ctx: &CellContext) -> Result<Option<Vec<f64>>, RunnerError> {
         Err(OptimalError::Infeasible { .. }) => solver.solve(config.rules, TimeLimit::MinimumTime),
         scheduled => scheduled,
     };
-    Ok(Some(solution.map_err(failed)?.actions))
+    Ok(Some(Demonstrated {
+        actions: solution.map_err(failed)?.actions,
+        copies,
+    }))
 }
 
 /// mu-hat's shape under `config` (what [`crate::ssa::MlpActor`] builds).
