@@ -18,6 +18,9 @@ import tempfile
 
 import duckdb
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+from markdown import table  # noqa: E402  (results/reference/markdown.py)
+
 ROOT = pathlib.Path(__file__).resolve().parents[3]
 BIN = os.environ.get("SSA_DRL", str(ROOT / "target" / "release" / "ssa-drl"))
 SCRATCH = pathlib.Path(tempfile.mkdtemp())
@@ -72,13 +75,13 @@ def main(tree, condition="true"):
     quarter_cols = ", ".join(
         f"sum(lost_s) filter (where quarter = {q}) as q{q + 1}_s" for q in range(QUARTERS)
     )
-    table(
+    show(
         con,
         "Time lost against the DP's on-time minimum-energy profile, by quarter of the section (s)",
         f"""select section, algo, seed, sweep, {quarter_cols}, sum(lost_s) as total_s
             from lost group by section, algo, seed, sweep order by all""",
     )
-    table(
+    show(
         con,
         "The return's terms over the execution episode (costs, reward units), and the protection's corrections (action units)",
         """select section, algo, seed, sweep, sum(reward_energy) as energy_cost,
@@ -90,7 +93,7 @@ def main(tree, condition="true"):
                   avg(abs(action - proposed_action)) filter (where protected) as mean_abs_correction
            from cells group by section, algo, seed, sweep order by all""",
     )
-    table(
+    show(
         con,
         "Speed against the static limit (m/s below it, distance-weighted), ours and the DP's",
         f"""with o as (select section, algo, seed, sweep,
@@ -104,20 +107,14 @@ def main(tree, condition="true"):
     )
 
 
-def table(con, title, query):
-    rows = con.execute(query).fetchall()
-    names = [d[0] for d in con.description]
-    print(f"\n### {title}\n")
-    print("| " + " | ".join(names) + " |")
-    print("|" + "---|" * len(names))
-    for r in rows:
-        print("| " + " | ".join(number(v) for v in r) + " |")
-
-
 def number(v):
     if not isinstance(v, float):
         return str(v)
     return f"{v:.3f}" if abs(v) < 1 else f"{v:.1f}"
+
+
+def show(con, title, query):
+    table(con, title, query, number)
 
 
 if __name__ == "__main__":

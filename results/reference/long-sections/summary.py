@@ -10,6 +10,9 @@ import tomllib
 
 import duckdb
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+from markdown import table  # noqa: E402  (results/reference/markdown.py)
+
 HERE = pathlib.Path(__file__).resolve().parent
 LINE = HERE.parents[2] / "pipelines" / "lines" / "chengdu-line17.toml"
 MARGIN_S = 30.0  # the paper's schedule margin (section IV.B)
@@ -26,14 +29,7 @@ con.execute(
 
 
 def markdown(title, query):
-    rows = con.execute(query).fetchall()
-    names = [d[0] for d in con.description]
-    print(f"\n### {title}\n")
-    print("| " + " | ".join(names) + " |")
-    print("|" + "---|" * len(names))
-    for r in rows:
-        cells = [f"{v:.1f}" if isinstance(v, float) else str(v) for v in r]
-        print("| " + " | ".join(cells) + " |")
+    table(con, title, query)
 
 
 markdown(
