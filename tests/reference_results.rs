@@ -14,19 +14,37 @@ use pipeline_support::*;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
-/// The committed runs: folders of `results/reference/` that hold cells.
+/// The committed runs: folders under `results/reference/` whose children are `experiment=`
+/// partitions (a run may sit one level down, e.g. `beyond/screen`), with at least one cell.
 fn committed_runs() -> Vec<PathBuf> {
-    let dir = Path::new(ROOT).join("results/reference");
-    let Ok(entries) = fs::read_dir(&dir) else {
-        return Vec::new();
-    };
-    let mut runs: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.is_dir() && all_files(p).iter().any(|f| f.ends_with("_SUCCESS")))
-        .collect();
+    let mut runs = Vec::new();
+    collect_runs(&Path::new(ROOT).join("results/reference"), &mut runs);
     runs.sort();
     runs
+}
+
+fn collect_runs(dir: &Path, runs: &mut Vec<PathBuf>) {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    let children: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    let is_partition = |p: &PathBuf| {
+        p.file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with("experiment="))
+    };
+    if children.iter().any(is_partition) {
+        if all_files(dir).iter().any(|f| f.ends_with("_SUCCESS")) {
+            runs.push(dir.to_path_buf());
+        }
+        return;
+    }
+    for child in children {
+        collect_runs(&child, runs);
+    }
 }
 
 #[test]
@@ -38,7 +56,11 @@ fn committed_tables_are_rebuilt_from_the_committed_results() {
     );
     let tmp = temp_dir("reference");
     for run in runs {
-        let name = run.file_name().unwrap().to_string_lossy().into_owned();
+        let name = run
+            .strip_prefix(Path::new(ROOT).join("results/reference"))
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
         let committed = Path::new(ROOT)
             .join("figures/reference")
             .join(&name)

@@ -62,6 +62,12 @@ def executions(label, tree):
     ).fetchall()
 
 
+def verdict(goal, shield_protects):
+    if not goal:
+        return "no"
+    return "yes" if shield_protects is not None else "yes, but no Shield-DRL cell to compare"
+
+
 def main(args):
     rows = []
     for arg in args:
@@ -92,16 +98,19 @@ def main(args):
             and (shield is None or p < shield)
         )
         if v == "ssa":
-            met.setdefault((c, a, sp), []).append(goal)
+            met.setdefault((c, a, sp), []).append(verdict(goal, shield))
         fmt = lambda x, f="{:.2f}": "-" if x is None else f.format(x)
         print(
             f"| {c} | {sec} | {a} | {v} | {seed} | {sp} | {late:+.1f} | {kwh:.2f} | {fmt(opt)} |"
             f" {fmt(ratio)} | {p:.0f} | {fmt(shield, '{:.0f}')} | {over} | {deployed} |"
-            f" {'yes' if goal else 'no'} |"
+            f" {verdict(goal, shield)} |"
         )
     print()
-    for (c, a, sp), goals in sorted(met.items()):
-        print(f"{c} {a} {sp}: SSA-DRL meets the goal in {sum(goals)} of {len(goals)} cells")
+    for (c, a, sp), verdicts in sorted(met.items()):
+        met_n = sum(v != "no" for v in verdicts)
+        unchecked = sum(v.startswith("yes,") for v in verdicts)
+        note = f" ({unchecked} without a Shield-DRL cell to compare)" if unchecked else ""
+        print(f"{c} {a} {sp}: SSA-DRL meets the goal in {met_n} of {len(verdicts)} cells{note}")
 
 
 if __name__ == "__main__":
