@@ -579,6 +579,21 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
             "more than D-hat holds (ssa.best_trajectories = 20)",
         ),
         (
+            "[ssa]\ndemonstration_spread_s = 4.0\ndemonstration_copies = 5",
+            "ssa.demonstration_spread_s",
+            "needs ssa.demonstration = \"optimal\"",
+        ),
+        (
+            "[ssa]\ndemonstration = \"optimal\"\ndemonstration_spread_s = 4.0",
+            "ssa.demonstration_spread_s",
+            "needs ssa.demonstration_copies >= 2",
+        ),
+        (
+            "[ssa]\ndemonstration = \"optimal\"\ndemonstration_copies = 5\ndemonstration_spread_s = -1.0",
+            "ssa.demonstration_spread_s",
+            "-1",
+        ),
+        (
             "[shield]\naction_levels = 1",
             "shield.action_levels",
             "at least 2",

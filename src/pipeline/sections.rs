@@ -199,11 +199,16 @@ impl CellHyper {
         }
     }
 
-    /// `ssa.demonstration` and `ssa.demonstration_copies`: what the runner solves for
-    /// [`SsaConfig::demonstration`], and how many of D-hat's places it takes.
-    pub fn demonstration(&self) -> (Demonstration, u32) {
+    /// `ssa.demonstration`, `ssa.demonstration_copies` and `ssa.demonstration_spread_s`: what
+    /// the runner solves for [`SsaConfig::demonstration`], how many of D-hat's places it takes,
+    /// and over how many seconds around the schedule their running times spread.
+    pub fn demonstration(&self) -> (Demonstration, u32, f64) {
         let s = &self.resolved.ssa;
-        (s.demonstration, s.demonstration_copies)
+        (
+            s.demonstration,
+            s.demonstration_copies,
+            s.demonstration_spread_s,
+        )
     }
 }
 

@@ -291,12 +291,11 @@ pub struct SsaConfig {
     pub demonstration: Option<Demonstrated>,
 }
 
-/// A demonstration for D-hat: the actions to drive, and how many of D-hat's places the
-/// driven trajectory takes.
+/// A demonstration for D-hat: action sequences, each driven from the start behind the shield
+/// and offered to D-hat (a sequence given twice takes two places).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Demonstrated {
-    pub actions: Vec<f64>,
-    pub copies: u32,
+    pub profiles: Vec<Vec<f64>>,
 }
 
 impl Default for SsaConfig {
@@ -695,9 +694,9 @@ pub fn run(
     let mut d_hat = BestTrajectories::new(&config.imitation);
     let mut lp = Loop::new(shield, variant, rng);
     if let (Variant::Ssa, Some(demo)) = (variant, &config.demonstration) {
-        if let Some(trajectory) = drive_demonstration(&lp, &demo.actions)? {
-            for _ in 0..demo.copies {
-                d_hat.offer(trajectory.clone());
+        for actions in &demo.profiles {
+            if let Some(trajectory) = drive_demonstration(&lp, actions)? {
+                d_hat.offer(trajectory);
             }
         }
     }
@@ -1407,8 +1406,7 @@ mod tests {
         };
         let demo = |copies| {
             Some(Demonstrated {
-                actions: profile.actions.clone(),
-                copies,
+                profiles: vec![profile.actions.clone(); copies],
             })
         };
         let seeded = go(Variant::Ssa, demo(1));

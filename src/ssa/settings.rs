@@ -50,6 +50,10 @@ fn is_one(n: &i64) -> bool {
     *n == 1
 }
 
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
 fn is_default_backend(name: &String) -> bool {
     name == Backend::Ndarray.as_str()
 }
@@ -173,6 +177,12 @@ pub struct SsaSettings {
     /// Written into the canonical TOML only when not 1.
     #[serde(skip_serializing_if = "is_one")]
     pub demonstration_copies: i64,
+    /// With `demonstration = "optimal"` and two or more copies: the copies are the DP's profiles
+    /// at running times spread evenly over the schedule +- this many seconds, so mu-hat sees what
+    /// the optimum does from states beside one profile's path (0, the default: every copy is the
+    /// profile at the schedule). Written into the canonical TOML only when not 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub demonstration_spread_s: f64,
 }
 
 /// What seeds D-hat before training (`ssa.demonstration`); not in the paper.
@@ -232,6 +242,7 @@ impl Default for SsaSettings {
             store_rejected: s.store_rejected,
             demonstration: Demonstration::None,
             demonstration_copies: 1,
+            demonstration_spread_s: 0.0,
         }
     }
 }
@@ -245,6 +256,7 @@ pub struct SsaSectionConfig {
     pub store_rejected: bool,
     pub demonstration: Demonstration,
     pub demonstration_copies: u32,
+    pub demonstration_spread_s: f64,
 }
 
 impl SsaSettings {
@@ -258,6 +270,24 @@ impl SsaSettings {
             ));
         }
         Ok(copies)
+    }
+
+    fn demonstration_spread_s(&self, copies: u32) -> Checked<f64> {
+        let key = "ssa.demonstration_spread_s";
+        let spread = non_negative(key, self.demonstration_spread_s)?;
+        if spread > 0.0 && self.demonstration.is_none() {
+            return Err(problem(
+                key,
+                "spreads the demonstration: needs ssa.demonstration = \"optimal\"",
+            ));
+        }
+        if spread > 0.0 && copies < 2 {
+            return Err(problem(
+                key,
+                "spreads the demonstration's copies over running times: needs ssa.demonstration_copies >= 2",
+            ));
+        }
+        Ok(spread)
     }
 
     pub fn resolve(&self, training: &TrainingSectionConfig) -> Checked<SsaSectionConfig> {
@@ -320,13 +350,15 @@ impl SsaSettings {
             };
             problem(key, format!("{p} (best_trajectories is N-hat)"))
         })?;
+        let demonstration_copies = self.demonstration_copies(n_hat)?;
         Ok(SsaSectionConfig {
             search,
             imitation,
             actor_hidden: layers("ssa.actor_hidden", &self.actor_hidden)?,
             store_rejected: self.store_rejected,
             demonstration: self.demonstration,
-            demonstration_copies: self.demonstration_copies(n_hat)?,
+            demonstration_copies,
+            demonstration_spread_s: self.demonstration_spread_s(demonstration_copies)?,
         })
     }
 }

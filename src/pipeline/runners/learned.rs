@@ -82,9 +82,10 @@ fn ssa_config(ctx: &CellContext) -> SsaConfig {
 }
 
 /// `ssa.demonstration = "optimal"`: the optimal-control baseline's actions in the cell's
-/// environment at the scheduled time, or the fastest profile where the schedule is below it.
+/// environment, one profile per copy: at the scheduled time, or at the running times of
+/// [`spread_extra_s`] around it; the fastest profile where a time is below it.
 fn demonstration(ctx: &CellContext) -> Result<Option<Demonstrated>, RunnerError> {
-    let (demonstration, copies) = ctx.config.hyper.demonstration();
+    let (demonstration, copies, spread_s) = ctx.config.hyper.demonstration();
     if demonstration == Demonstration::None {
         return Ok(None);
     }
@@ -94,14 +95,32 @@ fn demonstration(ctx: &CellContext) -> Result<Option<Demonstrated>, RunnerError>
         ..OptimalConfig::default()
     };
     let solver = Solver::new(ctx.section, ctx.vehicle, &config).map_err(failed)?;
-    let solution = match solver.solve(config.rules, config.time) {
+    let solve = |time| match solver.solve(config.rules, time) {
         Err(OptimalError::Infeasible { .. }) => solver.solve(config.rules, TimeLimit::MinimumTime),
-        scheduled => scheduled,
+        solved => solved,
     };
-    Ok(Some(Demonstrated {
-        actions: solution.map_err(failed)?.actions,
-        copies,
-    }))
+    let profiles = if spread_s == 0.0 {
+        vec![solve(config.time).map_err(failed)?.actions; copies as usize]
+    } else {
+        spread_extra_s(copies, spread_s)
+            .into_iter()
+            .map(|extra_s| {
+                Ok(solve(TimeLimit::Scheduled { extra_s })
+                    .map_err(failed)?
+                    .actions)
+            })
+            .collect::<Result<_, RunnerError>>()?
+    };
+    Ok(Some(Demonstrated { profiles }))
+}
+
+/// `copies` running times evenly spaced over the schedule +- `spread_s`, as seconds beyond the
+/// schedule, earliest first (`ssa.demonstration_spread_s`; at least two copies).
+fn spread_extra_s(copies: u32, spread_s: f64) -> Vec<f64> {
+    let last = f64::from(copies.max(2) - 1);
+    (0..copies)
+        .map(|i| spread_s * (2.0 * f64::from(i) / last - 1.0))
+        .collect()
 }
 
 /// mu-hat's shape under `config` (what [`crate::ssa::MlpActor`] builds).
@@ -429,4 +448,37 @@ pub(super) fn execute_trained(
     }
     ctx.episodes_done(ctx.total_episodes());
     Ok(tables)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::line::Line;
+
+    #[test]
+    fn a_spread_demonstration_is_even_and_centred_on_the_schedule() {
+        assert_eq!(spread_extra_s(5, 4.0), [-4.0, -2.0, 0.0, 2.0, 4.0]);
+        let twenty = spread_extra_s(20, 5.0);
+        assert_eq!((twenty[0], twenty[19]), (-5.0, 5.0));
+        assert!(twenty
+            .windows(2)
+            .all(|w| (w[1] - w[0] - 10.0 / 19.0).abs() < 1e-12));
+    }
+
+    /// What the spread is for: the DP's profiles at its running times arrive at distinct times,
+    /// so mu-hat is shown more than one path (up-4: 9.5 s of slack before the schedule).
+    #[test]
+    fn spread_profiles_arrive_at_distinct_times_in_order() {
+        let line = Line::shipped();
+        let config = OptimalConfig::default();
+        let solver = Solver::new(line.section("up-4").unwrap(), line.vehicle(), &config).unwrap();
+        let times: Vec<f64> = spread_extra_s(3, 4.0)
+            .into_iter()
+            .map(|extra_s| {
+                let solved = solver.solve(config.rules, TimeLimit::Scheduled { extra_s });
+                solved.unwrap().episode.summary.running_time_s
+            })
+            .collect();
+        assert!(times.windows(2).all(|w| w[1] > w[0] + 2.0), "{times:?}");
+    }
 }
