@@ -106,16 +106,31 @@ impl Results {
 
     /// The `[grid.sweep]` keys of the cells (hive keys beyond the design's) with their distinct
     /// values, sorted: a tree swept over several values of a key holds results of different
-    /// configurations under the same algorithm, variant, section and seed.
+    /// configurations under the same algorithm, variant, section and seed. A key with one value
+    /// per design point is no such sweep: e.g. `ssa_*` keys, `default` in a Shield-DRL cell (it
+    /// reads no `[ssa]`) and set in its SSA-DRL twin, must not part the two.
     pub fn sweeps(&self) -> Vec<(String, Vec<String>)> {
         let mut sweeps: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
-        for (k, v) in self.cells.iter().flat_map(|c| &c.partitions) {
-            if !DESIGN_KEYS.contains(&k.as_str()) {
+        let mut per_point: BTreeMap<(Vec<&(String, String)>, &str), BTreeSet<&str>> =
+            BTreeMap::new();
+        for cell in &self.cells {
+            let (design, swept): (Vec<_>, Vec<_>) = cell
+                .partitions
+                .iter()
+                .partition(|(k, _)| DESIGN_KEYS.contains(&k.as_str()));
+            for (k, v) in swept {
                 sweeps.entry(k).or_default().insert(v);
+                per_point.entry((design.clone(), k)).or_default().insert(v);
             }
         }
+        let varying: BTreeSet<&str> = per_point
+            .into_iter()
+            .filter(|(_, values)| values.len() > 1)
+            .map(|((_, k), _)| k)
+            .collect();
         sweeps
             .into_iter()
+            .filter(|(k, _)| varying.contains(k))
             .map(|(k, vs)| (k.to_string(), vs.into_iter().map(str::to_string).collect()))
             .collect()
     }

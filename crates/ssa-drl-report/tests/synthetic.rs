@@ -543,6 +543,39 @@ fn a_swept_tree_lists_its_sweep_keys_and_loads_one_value_at_a_time() {
         .all(|c| c.get("training_reward_scale").is_none_or(|v| v == "0.01")));
 }
 
+/// A key set in SSA-DRL cells and `default` in their Shield-DRL twins (which read no `[ssa]`)
+/// is one configuration per design point, not a sweep: the report keeps the twins together.
+#[test]
+fn a_key_with_one_value_per_design_point_is_not_a_sweep() {
+    let dir = temp_dir("twins");
+    let root = dir.join("results").join("twins");
+    for (variant, demonstration) in [("ssa", "optimal"), ("shield", "default")] {
+        for seed in [1, 2] {
+            let mut c = cell("basic", "ddpg", variant, "up-4", seed);
+            c.extra = vec![
+                ("env_coast_band", "0.01".into()),
+                ("ssa_demonstration", demonstration.into()),
+            ];
+            c.write(&root, TRAINING, false);
+        }
+    }
+    assert_eq!(Results::load(&root).unwrap().sweeps(), vec![]);
+    // A second value of a key under the same design point is a sweep again.
+    let mut c = cell("basic", "ddpg", "ssa", "up-4", 1);
+    c.extra = vec![
+        ("env_coast_band", "0.025".into()),
+        ("ssa_demonstration", "optimal".into()),
+    ];
+    c.write(&root, TRAINING, false);
+    assert_eq!(
+        Results::load(&root).unwrap().sweeps(),
+        vec![(
+            "env_coast_band".to_string(),
+            vec!["0.01".to_string(), "0.025".to_string()]
+        )]
+    );
+}
+
 #[test]
 fn a_report_removes_what_an_earlier_one_wrote_and_no_longer_writes() {
     let dir = temp_dir("manifest");

@@ -90,21 +90,22 @@ def executions(label, tree, seeds):
     return [dict(zip(COLUMNS.split(), r)) for r in rows]
 
 
+def twin(r):
+    """A cell's Shield-DRL twin: same configuration label, section, algorithm, seed and swept
+    keys other than `ssa.*` (a shield cell has no D-hat: its `ssa_*` partitions are defaults)."""
+    sweep = "/".join(p for p in r["sweep"].split("/") if not p.startswith("ssa_"))
+    return (r["config"], r["section"], r["algo"], r["seed"], sweep)
+
+
 def score(rows):
     """Adds each row's lateness, DP optimum, energy ratio, its Shield-DRL twin's protects and
     whether it meets the goal (SSA-DRL rows; None for Shield-DRL)."""
-    shield = {
-        (r["config"], r["section"], r["algo"], r["seed"], r["sweep"]): r["protects"]
-        for r in rows
-        if r["variant"] == "shield"
-    }
+    shield = {twin(r): r["protects"] for r in rows if r["variant"] == "shield"}
     for r in rows:
         r["late_s"] = r["time_s"] - schedule[r["section"]]
         r["opt_kwh"] = optimum_kwh(r["section"], r["time_s"]) if r["stopped"] else None
         r["ratio"] = energy_ratio(r["kwh"], r["opt_kwh"])
-        r["shield_protects"] = shield.get(
-            (r["config"], r["section"], r["algo"], r["seed"], r["sweep"])
-        )
+        r["shield_protects"] = shield.get(twin(r))
         r["goal"] = goal(r) if r["variant"] == "ssa" else None
 
 
