@@ -10,7 +10,7 @@
 #   results/reference/chunk.sh pipelines/beyond.toml 50 beyond/all-sections
 #
 # SSA_DRL_BIN (default target/release/ssa-drl) is the binary; build it first. SSA_DRL_JOBS: the
-# workers (default: the cores). The full tree stays untracked under results/reproduce-<PROFILE>/
+# workers (default: the cores). SSA_DRL_MODELS: see publish below. The full tree stays untracked under results/reproduce-<PROFILE>/
 # (results/<pipeline name>/ for a pipeline).
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
@@ -52,7 +52,9 @@ if [ "$after" -eq "$before" ]; then
   exit 0
 fi
 
-"$bin" publish "$tree" --to "$run"
+# SSA_DRL_MODELS, when set, is publish's --models (which sections' SSA cells keep their saved
+# model; "" keeps none): the default keeps the transfer and robustness sources.
+"$bin" publish "$tree" --to "$run" ${SSA_DRL_MODELS+--models "$SSA_DRL_MODELS"}
 "$bin" report "$run" --tables "$figures/tables" --figures "$figures"
 
 total="$(total_cells)"
