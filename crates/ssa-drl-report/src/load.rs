@@ -111,8 +111,7 @@ impl Results {
     /// reads no `[ssa]`) and set in its SSA-DRL twin, must not part the two.
     pub fn sweeps(&self) -> Vec<(String, Vec<String>)> {
         let mut sweeps: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
-        let mut per_point: BTreeMap<(Vec<&(String, String)>, &str), BTreeSet<&str>> =
-            BTreeMap::new();
+        let mut per_point: BTreeMap<(DesignPoint, &str), BTreeSet<&str>> = BTreeMap::new();
         for cell in &self.cells {
             let (design, swept): (Vec<_>, Vec<_>) = cell
                 .partitions
@@ -137,6 +136,9 @@ impl Results {
 }
 
 type Partitions = Vec<(String, String)>;
+
+/// A cell's design partitions (algorithm, variant, section, seed, ...), borrowed.
+type DesignPoint<'a> = Vec<&'a (String, String)>;
 
 /// A depth-first walk in name order (so the concatenation order is deterministic) that keeps
 /// only the partitions `only` allows.
