@@ -594,6 +594,21 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
             "-1",
         ),
         (
+            "[ssa]\ndemonstration_noise = 0.1\ndemonstration_copies = 5",
+            "ssa.demonstration_noise",
+            "needs ssa.demonstration = \"optimal\"",
+        ),
+        (
+            "[ssa]\ndemonstration = \"optimal\"\ndemonstration_noise = 0.1",
+            "ssa.demonstration_noise",
+            "needs ssa.demonstration_copies >= 2",
+        ),
+        (
+            "[ssa]\ndemonstration = \"optimal\"\ndemonstration_copies = 5\ndemonstration_noise = 0.1\ndemonstration_spread_s = 2.0",
+            "ssa.demonstration_noise",
+            "choose one",
+        ),
+        (
             "[shield]\naction_levels = 1",
             "shield.action_levels",
             "at least 2",

@@ -199,17 +199,27 @@ impl CellHyper {
         }
     }
 
-    /// `ssa.demonstration`, `ssa.demonstration_copies` and `ssa.demonstration_spread_s`: what
-    /// the runner solves for [`SsaConfig::demonstration`], how many of D-hat's places it takes,
-    /// and over how many seconds around the schedule their running times spread.
-    pub fn demonstration(&self) -> (Demonstration, u32, f64) {
+    /// `ssa.demonstration*`: what the runner solves for [`SsaConfig::demonstration`].
+    pub fn demonstration(&self) -> DemonstrationKeys {
         let s = &self.resolved.ssa;
-        (
-            s.demonstration,
-            s.demonstration_copies,
-            s.demonstration_spread_s,
-        )
+        DemonstrationKeys {
+            kind: s.demonstration,
+            copies: s.demonstration_copies,
+            spread_s: s.demonstration_spread_s,
+            noise: s.demonstration_noise,
+        }
     }
+}
+
+/// The validated `ssa.demonstration*` keys: the kind, how many of D-hat's places it takes, over
+/// how many seconds around the schedule the copies' running times spread, and the DART noise
+/// of the copies after the first (action units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemonstrationKeys {
+    pub kind: Demonstration,
+    pub copies: u32,
+    pub spread_s: f64,
+    pub noise: f64,
 }
 
 /// Which sections a cell of `algo` in `variant` reads.

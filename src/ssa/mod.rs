@@ -291,11 +291,29 @@ pub struct SsaConfig {
     pub demonstration: Option<Demonstrated>,
 }
 
-/// A demonstration for D-hat: action sequences, each driven from the start behind the shield
-/// and offered to D-hat (a sequence given twice takes two places).
+/// A demonstration for D-hat: runs, each driven from the start behind the shield and offered
+/// to D-hat (a run given twice takes two places).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Demonstrated {
-    pub profiles: Vec<Vec<f64>>,
+    pub runs: Vec<DemoRun>,
+}
+
+/// One demonstration run: the actions driven, and what mu-hat is to imitate at each step
+/// (`None`: the executed action; e.g. an expert's own action where noise was driven).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoRun {
+    pub actions: Vec<f64>,
+    pub targets: Option<Vec<f64>>,
+}
+
+impl DemoRun {
+    /// Actions imitated as they are executed.
+    pub fn open_loop(actions: Vec<f64>) -> DemoRun {
+        DemoRun {
+            actions,
+            targets: None,
+        }
+    }
 }
 
 impl Default for SsaConfig {
@@ -694,8 +712,8 @@ pub fn run(
     let mut d_hat = BestTrajectories::new(&config.imitation);
     let mut lp = Loop::new(shield, variant, rng);
     if let (Variant::Ssa, Some(demo)) = (variant, &config.demonstration) {
-        for actions in &demo.profiles {
-            if let Some(trajectory) = drive_demonstration(&lp, actions)? {
+        for run in &demo.runs {
+            if let Some(trajectory) = drive_demonstration(&lp, run)? {
                 d_hat.offer(trajectory);
             }
         }
@@ -957,20 +975,21 @@ fn fresh_episode_check(
 /// The episode number D-hat's demonstration trajectory carries (it precedes training).
 pub const DEMONSTRATION_EPISODE: u64 = u64::MAX;
 
-/// Drives `actions` from the start behind the shield (`lambda_S` replaces a rejected one): the
-/// demonstration D-hat is seeded with, if it reaches the stop. Its noise-free action is the
-/// executed one (no exploration noise).
-fn drive_demonstration(lp: &Loop, actions: &[f64]) -> Result<Option<Trajectory>, SsaError> {
+/// Drives `run.actions` from the start behind the shield (`lambda_S` replaces a rejected one):
+/// the demonstration D-hat is seeded with, if it reaches the stop. Each step's target (the
+/// executed action unless `run.targets` says otherwise) is both its action and its noise-free
+/// action: the demonstration's own noise floor is 0.
+fn drive_demonstration(lp: &Loop, run: &DemoRun) -> Result<Option<Trajectory>, SsaError> {
     let mut trajectory = Trajectory::new(OBS_DIM, DEMONSTRATION_EPISODE);
     let mut s = lp.shield.initial_state();
-    for &proposed in actions {
+    for (k, &proposed) in run.actions.iter().enumerate() {
         if s.env.done {
             break;
         }
         let obs = lp.norm.observe(&s.env);
         let decision = lp.shield.decide(&s, proposed)?;
-        let executed = decision.action as f32;
-        trajectory.push(&obs, executed, executed, decision.checked.step.reward.total);
+        let target = run.targets.as_ref().map_or(decision.action, |t| t[k]) as f32;
+        trajectory.push(&obs, target, target, decision.checked.step.reward.total);
         s = decision.checked.next;
     }
     Ok(s.env.done.then_some(trajectory))
@@ -1385,11 +1404,19 @@ mod tests {
         .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let lp = Loop::new(&shield, Variant::Ssa, &mut rng);
-        let driven = drive_demonstration(&lp, &profile.actions).unwrap().unwrap();
+        let open_loop = DemoRun::open_loop(profile.actions.clone());
+        let driven = drive_demonstration(&lp, &open_loop).unwrap().unwrap();
         assert_eq!(driven.len(), profile.actions.len());
         assert_eq!(driven.actions(), driven.noise_free());
-        let half = &profile.actions[..profile.actions.len() / 2];
-        assert!(drive_demonstration(&lp, half).unwrap().is_none());
+        let half = DemoRun::open_loop(profile.actions[..profile.actions.len() / 2].to_vec());
+        assert!(drive_demonstration(&lp, &half).unwrap().is_none());
+        // Targets other than the executed actions are what the trajectory holds.
+        let labelled = DemoRun {
+            targets: Some(vec![0.5; profile.actions.len()]),
+            ..open_loop
+        };
+        let driven_labelled = drive_demonstration(&lp, &labelled).unwrap().unwrap();
+        assert!(driven_labelled.actions().iter().all(|&a| a == 0.5));
 
         let go = |variant, demonstration| {
             let config = SsaConfig {
@@ -1406,7 +1433,7 @@ mod tests {
         };
         let demo = |copies| {
             Some(Demonstrated {
-                profiles: vec![profile.actions.clone(); copies],
+                runs: vec![DemoRun::open_loop(profile.actions.clone()); copies],
             })
         };
         let seeded = go(Variant::Ssa, demo(1));

@@ -183,6 +183,13 @@ pub struct SsaSettings {
     /// profile at the schedule). Written into the canonical TOML only when not 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub demonstration_spread_s: f64,
+    /// With `demonstration = "optimal"` and two or more copies: all copies but the first are the
+    /// DP's feedback policy driven from rest with Gaussian noise of this standard deviation
+    /// (action units) added to its actions, each state labelled with the policy's own action
+    /// there (DART), so mu-hat sees how the optimum corrects a drift (0, the default: every copy
+    /// is the open-loop profile). Written into the canonical TOML only when not 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub demonstration_noise: f64,
 }
 
 /// What seeds D-hat before training (`ssa.demonstration`); not in the paper.
@@ -243,6 +250,7 @@ impl Default for SsaSettings {
             demonstration: Demonstration::None,
             demonstration_copies: 1,
             demonstration_spread_s: 0.0,
+            demonstration_noise: 0.0,
         }
     }
 }
@@ -257,6 +265,7 @@ pub struct SsaSectionConfig {
     pub demonstration: Demonstration,
     pub demonstration_copies: u32,
     pub demonstration_spread_s: f64,
+    pub demonstration_noise: f64,
 }
 
 impl SsaSettings {
@@ -272,22 +281,29 @@ impl SsaSettings {
         Ok(copies)
     }
 
-    fn demonstration_spread_s(&self, copies: u32) -> Checked<f64> {
-        let key = "ssa.demonstration_spread_s";
-        let spread = non_negative(key, self.demonstration_spread_s)?;
-        if spread > 0.0 && self.demonstration.is_none() {
+    /// A key that shapes the demonstration's copies (`0`: off): it needs `demonstration =
+    /// "optimal"` and at least two copies to act on.
+    fn demonstration_option(&self, key: &str, value: f64, copies: u32) -> Checked<f64> {
+        let value = non_negative(key, value)?;
+        if value > 0.0 && self.demonstration.is_none() {
+            return Err(problem(key, "needs ssa.demonstration = \"optimal\""));
+        }
+        if value > 0.0 && copies < 2 {
             return Err(problem(
                 key,
-                "spreads the demonstration: needs ssa.demonstration = \"optimal\"",
+                "acts on the demonstration's copies: needs ssa.demonstration_copies >= 2",
             ));
         }
-        if spread > 0.0 && copies < 2 {
-            return Err(problem(
-                key,
-                "spreads the demonstration's copies over running times: needs ssa.demonstration_copies >= 2",
-            ));
+        Ok(value)
+    }
+
+    fn demonstration_noise(&self, copies: u32) -> Checked<f64> {
+        let key = "ssa.demonstration_noise";
+        let noise = self.demonstration_option(key, self.demonstration_noise, copies)?;
+        if noise > 0.0 && self.demonstration_spread_s > 0.0 {
+            return Err(problem(key, "and ssa.demonstration_spread_s: choose one"));
         }
-        Ok(spread)
+        Ok(noise)
     }
 
     pub fn resolve(&self, training: &TrainingSectionConfig) -> Checked<SsaSectionConfig> {
@@ -358,7 +374,12 @@ impl SsaSettings {
             store_rejected: self.store_rejected,
             demonstration: self.demonstration,
             demonstration_copies,
-            demonstration_spread_s: self.demonstration_spread_s(demonstration_copies)?,
+            demonstration_spread_s: self.demonstration_option(
+                "ssa.demonstration_spread_s",
+                self.demonstration_spread_s,
+                demonstration_copies,
+            )?,
+            demonstration_noise: self.demonstration_noise(demonstration_copies)?,
         })
     }
 }

@@ -911,51 +911,72 @@ impl Solver {
         values: &[f64],
         start: EnvState,
     ) -> Result<Vec<crate::sim::env::Step>, OptimalError> {
-        let n = self.env.n_steps();
-        let slots = rules.mode_slots();
         let mut state = start;
-        let mut steps = Vec::with_capacity((n - start.step) as usize);
+        let mut steps = Vec::with_capacity((self.env.n_steps() - start.step) as usize);
         while !state.done {
-            let k = state.step;
-            let stuck = || OptimalError::Replay {
-                section: self.env.section_id().to_string(),
-                step: k,
-                vel_mps: state.vel_mps,
-            };
-            let step = if k + 1 == n {
-                match self.stop_step(&state)? {
-                    Some(step) if rules.allows(state.mode, step.mode) => step,
-                    _ => return Err(stuck()),
-                }
-            } else {
-                let mut best: Option<(f64, crate::sim::env::Step)> = None;
-                for (&a, &mode) in self.replay_actions.iter().zip(&self.replay_modes) {
-                    if !rules.allows(state.mode, mode) {
-                        continue;
-                    }
-                    let step = self.env.transition(&state, a)?;
-                    if step.overspeed {
-                        continue;
-                    }
-                    let to_go = self.value_at(
-                        values,
-                        slots,
-                        k as usize + 1,
-                        rules.slot(mode),
-                        step.next.vel_mps,
-                    );
-                    // The step's cost in the objective's own units, as the value function has it.
-                    let q = self.objective.step_cost(&step) + lambda * step.dt_s + to_go;
-                    if q < FEASIBLE_BELOW && best.is_none_or(|(b, _)| q < b) {
-                        best = Some((q, step));
-                    }
-                }
-                best.ok_or_else(stuck)?.1
-            };
+            let step = self.greedy_step(rules, lambda, values, &state)?;
             steps.push(step);
             state = step.next;
         }
         Ok(steps)
+    }
+
+    /// One step of the greedy policy on `values` from `state`: the exact stop on the last step,
+    /// else the replay action of the least step cost plus interpolated value to go.
+    fn greedy_step(
+        &self,
+        rules: Rules,
+        lambda: f64,
+        values: &[f64],
+        state: &EnvState,
+    ) -> Result<crate::sim::env::Step, OptimalError> {
+        let k = state.step;
+        let stuck = || OptimalError::Replay {
+            section: self.env.section_id().to_string(),
+            step: k,
+            vel_mps: state.vel_mps,
+        };
+        if k + 1 == self.env.n_steps() {
+            return match self.stop_step(state)? {
+                Some(step) if rules.allows(state.mode, step.mode) => Ok(step),
+                _ => Err(stuck()),
+            };
+        }
+        let slots = rules.mode_slots();
+        let mut best: Option<(f64, crate::sim::env::Step)> = None;
+        for (&a, &mode) in self.replay_actions.iter().zip(&self.replay_modes) {
+            if !rules.allows(state.mode, mode) {
+                continue;
+            }
+            let step = self.env.transition(state, a)?;
+            if step.overspeed {
+                continue;
+            }
+            let to_go = self.value_at(
+                values,
+                slots,
+                k as usize + 1,
+                rules.slot(mode),
+                step.next.vel_mps,
+            );
+            // The step's cost in the objective's own units, as the value function has it.
+            let q = self.objective.step_cost(&step) + lambda * step.dt_s + to_go;
+            if q < FEASIBLE_BELOW && best.is_none_or(|(b, _)| q < b) {
+                best = Some((q, step));
+            }
+        }
+        Ok(best.ok_or_else(stuck)?.1)
+    }
+
+    /// The DP as a feedback controller at the price of time `lambda_kwh_per_s` (e.g. a
+    /// solution's): one backward sweep, then [`Feedback::action`] from any state.
+    pub fn feedback(&self, rules: Rules, lambda_kwh_per_s: f64) -> Feedback<'_> {
+        Feedback {
+            solver: self,
+            rules,
+            lambda: lambda_kwh_per_s,
+            values: self.backward(rules, lambda_kwh_per_s),
+        }
     }
 
     /// Replays `actions` through `run_episode`: the solution's numbers are the environment's.
@@ -978,6 +999,26 @@ impl Solver {
             dp_objective,
             passes: 1,
         })
+    }
+}
+
+/// The DP's policy from any state, not only along its solution: the one-step lookahead on the
+/// value function of one price of time, which [`Solver::solve`] replays from rest.
+pub struct Feedback<'a> {
+    solver: &'a Solver,
+    rules: Rules,
+    lambda: f64,
+    values: Vec<f64>,
+}
+
+impl Feedback<'_> {
+    /// The action from `state`; an error where no action keeps the run on the DP's grid
+    /// (e.g. too fast to stop).
+    pub fn action(&self, state: &EnvState) -> Result<f64, OptimalError> {
+        let step = self
+            .solver
+            .greedy_step(self.rules, self.lambda, &self.values, state)?;
+        Ok(step.action)
     }
 }
 
@@ -1012,6 +1053,53 @@ pub(super) mod tests {
     }
 
     const SCHEDULED: TimeLimit = TimeLimit::Scheduled { extra_s: 0.0 };
+
+    /// What a clone of the profile lacks: from a state beside the path (up-1, where the final
+    /// braking begins, 2 m/s slow) the feedback policy still stops exactly, without crawling
+    /// at the speed floor, within a few seconds of the profile's own remaining time; from rest
+    /// it drives a safe run to the stop near the schedule.
+    #[test]
+    fn the_feedback_policy_recovers_a_slowed_train() {
+        let config = OptimalConfig::default();
+        let solver = solver("up-1", &config);
+        let solution = solver.solve(config.rules, SCHEDULED).unwrap();
+        let feedback = solver.feedback(config.rules, solution.lambda_kwh_per_s);
+        let drive = |mut state: EnvState| {
+            let mut steps = Vec::new();
+            while !state.done {
+                let action = feedback.action(&state).unwrap();
+                let step = solver.env().transition(&state, action).unwrap();
+                steps.push(step);
+                state = step.next;
+            }
+            steps
+        };
+        let from_rest = drive(solver.env().initial_state());
+        assert!(from_rest.iter().all(|s| !s.overspeed));
+        let arrival = from_rest.last().unwrap().next.time_s;
+        assert!(
+            (arrival - solution.running_time_s()).abs() < 2.0,
+            "{arrival}"
+        );
+
+        let transitions = &solution.episode.transitions;
+        let braking = transitions.len() * 95 / 100;
+        let on_path = transitions[braking].state;
+        let slowed = EnvState {
+            vel_mps: on_path.vel_mps - 2.0,
+            ..on_path
+        };
+        let recovered = drive(slowed);
+        let last = recovered.last().unwrap();
+        assert!(last.next.done && last.next.vel_mps == 0.0);
+        assert!(recovered.iter().all(|s| !s.overspeed && s.dt_s < 5.0));
+        let profile_left = solution.running_time_s() - on_path.time_s;
+        let left = last.next.time_s - slowed.time_s;
+        assert!(
+            left < profile_left + 5.0,
+            "{left} s against {profile_left} s"
+        );
+    }
     /// How close below the limit the bisection with the fine replay lands (s).
     pub(super) const TIGHT_TIME_S: f64 = 0.05;
 

@@ -22,8 +22,9 @@ use super::{
     add_supervision, push_result, ssa_error, CellContext, CellRunner, CellTables, Phase,
     RunnerError, TimingRow,
 };
+use crate::agents::noise::standard_normal;
 use crate::agents::Agent;
-use crate::baselines::optimal::{OptimalConfig, OptimalError, Solver, TimeLimit};
+use crate::baselines::optimal::{Feedback, OptimalConfig, OptimalError, Solver, TimeLimit};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Activation, Mlp, MlpSpec};
 use crate::pipeline::cell::{Cell, CellConfig};
@@ -37,7 +38,7 @@ use crate::sim::env::TrainEnv;
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
 use crate::ssa::settings::Demonstration;
 use crate::ssa::training::{ObsNormalizer, OBS_DIM};
-use crate::ssa::{Demonstrated, SsaConfig};
+use crate::ssa::{DemoRun, Demonstrated, SsaConfig};
 
 /// SAC or DDPG in the cell's variant with the cell's hyperparameters ([`CellHyper`]; the
 /// paper's defaults unless the pipeline overrides them). The warm-up is
@@ -81,12 +82,17 @@ fn ssa_config(ctx: &CellContext) -> SsaConfig {
     config
 }
 
-/// `ssa.demonstration = "optimal"`: the optimal-control baseline's actions in the cell's
-/// environment, one profile per copy: at the scheduled time, or at the running times of
-/// [`spread_extra_s`] around it; the fastest profile where a time is below it.
-fn demonstration(ctx: &CellContext) -> Result<Option<Demonstrated>, RunnerError> {
-    let (demonstration, copies, spread_s) = ctx.config.hyper.demonstration();
-    if demonstration == Demonstration::None {
+/// `ssa.demonstration = "optimal"`: the optimal-control baseline in the cell's environment, one
+/// run per copy: its profile at the scheduled time (the fastest where the schedule is below it);
+/// or profiles at the running times of [`spread_extra_s`] around it; or, after the first copy,
+/// its feedback policy driven with noise behind `shield` ([`dart_run`], seeded by `seed`).
+fn demonstration(
+    ctx: &CellContext,
+    shield: &Shield,
+    seed: u64,
+) -> Result<Option<Demonstrated>, RunnerError> {
+    let keys = ctx.config.hyper.demonstration();
+    if keys.kind == Demonstration::None {
         return Ok(None);
     }
     let failed = |e: OptimalError| RunnerError::Failed(format!("ssa.demonstration: {e}"));
@@ -99,19 +105,71 @@ fn demonstration(ctx: &CellContext) -> Result<Option<Demonstrated>, RunnerError>
         Err(OptimalError::Infeasible { .. }) => solver.solve(config.rules, TimeLimit::MinimumTime),
         solved => solved,
     };
-    let profiles = if spread_s == 0.0 {
-        vec![solve(config.time).map_err(failed)?.actions; copies as usize]
-    } else {
-        spread_extra_s(copies, spread_s)
+    let copies = keys.copies as usize;
+    let runs = if keys.spread_s > 0.0 {
+        spread_extra_s(keys.copies, keys.spread_s)
             .into_iter()
             .map(|extra_s| {
-                Ok(solve(TimeLimit::Scheduled { extra_s })
-                    .map_err(failed)?
-                    .actions)
+                let solved = solve(TimeLimit::Scheduled { extra_s }).map_err(failed)?;
+                Ok(DemoRun::open_loop(solved.actions))
             })
             .collect::<Result<_, RunnerError>>()?
+    } else {
+        let profile = solve(config.time).map_err(failed)?;
+        let mut runs = vec![DemoRun::open_loop(profile.actions)];
+        if keys.noise > 0.0 {
+            let feedback = solver.feedback(config.rules, profile.lambda_kwh_per_s);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(DEMONSTRATION_STREAM);
+            while runs.len() < copies {
+                runs.push(dart_run(shield, &feedback, keys.noise, &mut rng)?);
+            }
+        }
+        runs.resize(copies, runs[0].clone());
+        runs
     };
-    Ok(Some(Demonstrated { profiles }))
+    Ok(Some(Demonstrated { runs }))
+}
+
+/// The stream of the agent seed the demonstration's noise is drawn from (none of the agent's).
+const DEMONSTRATION_STREAM: u64 = 0xDA27;
+
+/// DART (Laskey et al., 2017): the DP's feedback policy driven from rest behind the shield with
+/// N(0, noise^2) added to each action (clamped to [-1, 1]), each step labelled with the
+/// policy's own action at the state reached (as the shield would let it through), so a clone
+/// learns what the optimum does beside its path. Where the noise leaves the DP's grid (no
+/// feasible action), the rest of the run follows the shield's replacement of the noisy action.
+fn dart_run(
+    shield: &Shield,
+    feedback: &Feedback<'_>,
+    noise: f64,
+    rng: &mut ChaCha8Rng,
+) -> Result<DemoRun, RunnerError> {
+    let failed =
+        |e: crate::shield::ShieldError| RunnerError::Failed(format!("ssa.demonstration: {e}"));
+    let mut s = shield.initial_state();
+    let (mut actions, mut targets) = (Vec::new(), Vec::new());
+    while !s.env.done {
+        let mut noisy = |a: f64| (a + noise * f64::from(standard_normal(rng))).clamp(-1.0, 1.0);
+        let (target, driven) = match feedback.action(&s.env) {
+            Ok(expert) => {
+                let target = shield.decide(&s, expert).map_err(failed)?.action;
+                (target, noisy(expert))
+            }
+            Err(_) => {
+                let driven = noisy(0.0);
+                (shield.decide(&s, driven).map_err(failed)?.action, driven)
+            }
+        };
+        let decision = shield.decide(&s, driven).map_err(failed)?;
+        actions.push(driven);
+        targets.push(target);
+        s = decision.checked.next;
+    }
+    Ok(DemoRun {
+        actions,
+        targets: Some(targets),
+    })
 }
 
 /// `copies` running times evenly spaced over the schedule +- `spread_s`, as seconds beyond the
@@ -155,7 +213,7 @@ impl LearnedRunner {
             .map_err(|e| RunnerError::Failed(e.to_string()))?;
         let mut config = ssa_config(ctx);
         if variant == Variant::Ssa {
-            config.demonstration = demonstration(ctx)?;
+            config.demonstration = demonstration(ctx, &shield, agent_seed)?;
         }
         let stop = || ctx.stop.load(Ordering::Relaxed);
         let mut progress = |n| ctx.episodes_done(n);
@@ -463,6 +521,50 @@ mod tests {
         assert!(twenty
             .windows(2)
             .all(|w| (w[1] - w[0] - 10.0 / 19.0).abs() < 1e-12));
+    }
+
+    /// DART runs reach the stop behind the shield, drive noisy actions, are labelled with the
+    /// feedback policy's own, and are a function of the seed; without noise they are that policy.
+    #[test]
+    fn a_dart_run_drives_noise_and_keeps_the_feedback_policys_labels() {
+        let line = Line::shipped();
+        let section = line.section("up-4").unwrap();
+        let config = OptimalConfig::default();
+        let solver = Solver::new(section, line.vehicle(), &config).unwrap();
+        let profile = solver.solve(config.rules, config.time).unwrap();
+        let feedback = solver.feedback(config.rules, profile.lambda_kwh_per_s);
+        let env = crate::sim::env::TrainEnv::new(section, line.vehicle(), &config.env).unwrap();
+        let shield = Shield::new(&env, &crate::shield::ShieldConfig::default()).unwrap();
+        let run = |noise, seed| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            dart_run(&shield, &feedback, noise, &mut rng).unwrap()
+        };
+        let noisy = run(0.05, 1);
+        let targets = noisy.targets.as_ref().unwrap();
+        assert_eq!(noisy.actions.len(), env.n_steps() as usize);
+        let moved = noisy
+            .actions
+            .iter()
+            .zip(targets)
+            .filter(|(a, t)| a != t)
+            .count();
+        assert!(moved > noisy.actions.len() / 2, "{moved}");
+        assert_eq!(run(0.05, 1), noisy);
+        assert_ne!(run(0.05, 2), noisy);
+        // Without noise the labels are the executed actions: the policy's, or the shield's
+        // replacement where it rejects one (the DP knows the limits, not the braking curve).
+        let clean = run(0.0, 1);
+        let mut s = shield.initial_state();
+        let executed: Vec<f64> = clean
+            .actions
+            .iter()
+            .map(|&a| {
+                let decision = shield.decide(&s, a).unwrap();
+                s = decision.checked.next;
+                decision.action
+            })
+            .collect();
+        assert_eq!(Some(&executed), clean.targets.as_ref());
     }
 
     /// What the spread is for: the DP's profiles at its running times arrive at distinct times,
