@@ -150,18 +150,14 @@ fn dart_run(
     let mut s = shield.initial_state();
     let (mut actions, mut targets) = (Vec::new(), Vec::new());
     while !s.env.done {
-        let mut noisy = |a: f64| (a + noise * f64::from(standard_normal(rng))).clamp(-1.0, 1.0);
-        let (target, driven) = match feedback.action(&s.env) {
-            Ok(expert) => {
-                let target = shield.decide(&s, expert).map_err(failed)?.action;
-                (target, noisy(expert))
-            }
-            Err(_) => {
-                let driven = noisy(0.0);
-                (shield.decide(&s, driven).map_err(failed)?.action, driven)
-            }
-        };
+        let expert = feedback.action(&s.env).ok();
+        let noise_draw = noise * f64::from(standard_normal(rng));
+        let driven = (expert.unwrap_or(0.0) + noise_draw).clamp(-1.0, 1.0);
         let decision = shield.decide(&s, driven).map_err(failed)?;
+        let target = match expert {
+            Some(a) => shield.decide(&s, a).map_err(failed)?.action,
+            None => decision.action,
+        };
         actions.push(driven);
         targets.push(target);
         s = decision.checked.next;
