@@ -42,6 +42,16 @@ else
 fi
 
 started="$(date -u '+%Y-%m-%d %H:%M')"
+# A fresh checkout has the published run but not the untracked tree: start the tree from the
+# published cells (their `_cell.toml` and `_SUCCESS` keys make `run` skip them, and the saved
+# models the transfer and robustness experiments deploy are published), so the chunk resumes
+# where the last one stopped instead of rerunning every cell.
+if [ -d "$run" ] && [ -z "$(find "$tree" -name _cell.toml -print -quit 2>/dev/null)" ]; then
+  mkdir -p "$tree"
+  cp -a "$run/." "$tree/"
+  rm -f "$tree/README.md"
+  echo "chunk: $tree started from the published $run"
+fi
 before="$(done_cells)"
 # Non-zero while cells are left: expected for every chunk but the last.
 RUST_MIN_STACK="${RUST_MIN_STACK:-67108864}" cells --drain-after "$minutes" --quiet \
