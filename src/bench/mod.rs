@@ -266,8 +266,11 @@ const PEAK_RUNS: usize = 20;
 /// Chains of the AVX2 probe: at least FMA latency x FMA ports on either vendor (Zen 3: 4 x 2,
 /// Haswell: 5 x 2), and with the two constants within the 16 ymm registers (16 chains spill).
 const AVX2_CHAINS: usize = 12;
-/// Chains of the AVX-512 probe (32 zmm registers; Skylake-SP / Ice Lake: latency 4 x 2 ports).
-const AVX512_CHAINS: usize = 24;
+/// Chains of the AVX-512 probe: twice latency 4 x 2 ports (Skylake-SP to Sapphire Rapids). Not
+/// more: with 24, LLVM kept 9 of the accumulators on the stack (a load and a store per FMA), and
+/// the probe read 87-95 GFLOP/s on a Xeon whose updates ran at 116-126 (benches/README.md); with
+/// 16 all stay in registers (check with `objdump -d` on `fma_chains_avx512`).
+const AVX512_CHAINS: usize = 16;
 
 /// The f32 multiply-add peak of this core: the best of [`PEAK_RUNS`] runs of independent chains
 /// of vector FMAs in registers (AVX-512F where present, else AVX2 + FMA), each chain with its own
@@ -466,6 +469,7 @@ fn nn_topic() -> Vec<Measurement> {
     level.median /= 1e3;
     level.p99 /= 1e3;
     out.push(level);
+    out.extend(layer_product_measurements(peak));
     out.extend(k_blocking_measurements(peak));
     #[cfg(feature = "tch")]
     {
@@ -475,6 +479,58 @@ fn nn_topic() -> Vec<Measurement> {
         }
     }
     out
+}
+
+/// The three products of one hidden layer of the agents' networks at batch 256 (256 x 256 x 256,
+/// [`Kernel::detect`]'s kernel): the forward `X W` with bias and ReLU fused, the weight gradient
+/// `X^T dZ` and the input gradient `dZ W^T` with the ReLU derivative fused. Against the update
+/// lines they split an update's time into the kernel's and everything else's (Adam, losses,
+/// narrow input and output layers).
+fn layer_product_measurements(peak: Option<f64>) -> Vec<Measurement> {
+    use crate::nn::gemm::{gemm, Epilogue, Kernel};
+    let kernel = Kernel::detect();
+    let n = 256;
+    let fill = |seed: usize| {
+        ndarray::Array2::from_shape_fn((n, n), |(r, c)| ((r * 7 + c * 3 + seed) % 13) as f32 - 6.0)
+    };
+    let (x, w, dz) = (fill(0), fill(1), fill(2));
+    let bias = vec![0.5_f32; n];
+    let mut out_c = ndarray::Array2::<f32>::zeros((n, n));
+    let flops = 2.0 * (n * n * n) as f64;
+    let products = [
+        (
+            "X W + bias, ReLU",
+            x.view(),
+            w.view(),
+            Epilogue {
+                bias: Some(&bias),
+                relu: true,
+                ..Epilogue::default()
+            },
+        ),
+        ("X^T dZ", x.t(), dz.view(), Epilogue::default()),
+        (
+            "dZ W^T, ReLU derivative",
+            dz.view(),
+            w.t(),
+            Epilogue {
+                relu_grad_of: Some(x.view()),
+                ..Epilogue::default()
+            },
+        ),
+    ];
+    products
+        .into_iter()
+        .map(|(label, a, b, epi)| {
+            let name = format!("layer product {n}x{n}x{n} ({kernel:?}), {label}");
+            let m = measure_ns(&name, 100, 5, || {
+                gemm(a, b, &mut out_c.view_mut(), epi);
+                black_box(&out_c);
+            });
+            let note = rate(flops, m.median, peak);
+            Measurement { note, ..in_us(m) }
+        })
+        .collect()
 }
 
 /// mu-hat's behaviour-cloning weight gradient (`X^T dY`, 256 x rows x 256: a batch of 10 whole
