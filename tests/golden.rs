@@ -14,7 +14,9 @@
 //! Instruction sets: the AVX-512 and AVX2 + FMA kernels sum every product as one FMA chain in `k`
 //! order and give the same bits (`src/nn/gemm.rs`), so one set of hashes, `[fma]`, covers both;
 //! the portable path (`matrixmultiply`, separate multiply and add) rounds differently and has its
-//! own section, `[portable]`, blessed on such a machine. Hashes are exact: no tolerance.
+//! own section, `[portable]`, blessed on such a machine. Hashes are exact: no tolerance. The
+//! `[fma]` hashes, blessed on an AMD EPYC (AVX2 + FMA), pass unchanged on an Intel Xeon whose
+//! products ran on the AVX-512 kernel (2026-12-18).
 
 mod pipeline_support;
 
