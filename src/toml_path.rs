@@ -58,6 +58,11 @@ pub struct Located {
 /// TOML at all (a syntax error has no key), the error has no span, or no key contains it.
 pub fn locate(text: &str, error: &toml::de::Error) -> Option<Located> {
     let span = error.span()?;
+    // `toml` gives the document root an empty span at 0 (e.g. a missing top-level table), which
+    // every test below would place in the first key.
+    if span.is_empty() {
+        return None;
+    }
     let doc = DeTable::parse(text).ok()?;
     let mut path = Vec::new();
     in_table(doc.get_ref(), &span, &mut path);
@@ -72,6 +77,16 @@ pub fn locate(text: &str, error: &toml::de::Error) -> Option<Located> {
             error.message().trim_end()
         ),
     })
+}
+
+/// `toml`'s message for an error [`locate`] finds no key for: its source excerpt where that shows
+/// the fault (a syntax error), the bare message where the fault is the whole document's (a
+/// missing top-level key, whose excerpt would point at the first line).
+pub fn unlocated_message(error: &toml::de::Error) -> String {
+    match error.span() {
+        Some(span) if span.is_empty() => format!("{} (top level)", error.message().trim_end()),
+        _ => error.to_string().trim_end().to_string(),
+    }
 }
 
 /// The string value at `path` (e.g. a `[[section]]`'s `id`), if there is one.
@@ -233,6 +248,24 @@ mod tests {
         assert_eq!(l.path.to_string(), "item[2]");
         assert!(
             l.problem.contains("missing field `length_m`"),
+            "{}",
+            l.problem
+        );
+    }
+
+    #[test]
+    fn a_missing_top_level_key_is_not_pinned_on_the_first_key() {
+        // The document lacks `a`: no key of it is at fault, the message names the missing one.
+        let e = toml::from_str::<Doc>(GOOD_ITEMS).unwrap_err();
+        assert!(e.message().contains("missing field `a`"), "{e}");
+        assert_eq!(locate(GOOD_ITEMS, &e), None, "span {:?}", e.span());
+        assert_eq!(unlocated_message(&e), "missing field `a` (top level)");
+        // A key missing inside a table is still named by that table.
+        let text = format!("[a]\nx = 1.0\n{GOOD_ITEMS}");
+        let l = located::<Doc>(&text);
+        assert_eq!(l.path.to_string(), "a");
+        assert!(
+            l.problem.contains("missing field `points`"),
             "{}",
             l.problem
         );

@@ -185,3 +185,54 @@ fn shield_audit_reports_every_section_and_no_overspeed() {
         "{text}"
     );
 }
+
+#[cfg(unix)]
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    use std::io::{BufRead, BufReader};
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    // 16 x 2 x 3 x 50 = 4,800 cells: a plan far larger than a pipe's buffer, so the binary is
+    // still writing when the reader goes away.
+    let dir = temp_dir("closedpipe");
+    let line = std::fs::canonicalize("pipelines/lines/chengdu-line17.toml").unwrap();
+    let seeds: Vec<String> = (1..=50).map(|s| s.to_string()).collect();
+    let sections: Vec<String> = ["up", "down"]
+        .iter()
+        .flat_map(|d| (1..=8).map(move |k| format!("\"{d}-{k}\"")))
+        .collect();
+    let pipeline = dir.join("big.toml");
+    std::fs::write(
+        &pipeline,
+        format!(
+            "name = \"big\"\nexperiment = \"basic\"\nline = {:?}\n[grid]\nsections = [{}]\n\
+             algos = [\"sac\", \"ddpg\"]\nvariants = [\"drl\", \"shield\", \"ssa\"]\nseeds = [{}]\n\
+             [budget]\nepisodes = 1\nexecution_episodes = 1\n",
+            line.to_str().unwrap(),
+            sections.join(", "),
+            seeds.join(", ")
+        ),
+    )
+    .unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ssa-drl"))
+        .args(["plan", pipeline.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    // Read one line, then close the pipe as `head -1` does.
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.starts_with("big: 4800 cells"), "{first}");
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(
+        out.status.signal(),
+        Some(13),
+        "ended by SIGPIPE: {:?}",
+        out.status
+    );
+}

@@ -87,6 +87,7 @@ impl LineArg {
 }
 
 pub fn main() -> ExitCode {
+    end_quietly_on_a_closed_pipe();
     let args = Args::parse();
     match run(args) {
         Ok(code) => code,
@@ -94,6 +95,17 @@ pub fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Rust ignores SIGPIPE, so a `println!` into a pipe its reader closed (`ssa-drl plan | head`)
+/// panics with a backtrace. Restore the default action: the process ends silently, as any Unix
+/// tool does. A run killed this way resumes like any interrupted run (its finished cells are kept).
+fn end_quietly_on_a_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: called first in `main`, before any thread exists; SIG_DFL is a valid disposition.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 

@@ -149,7 +149,7 @@ impl Plan {
                 },
                 None => PipelineError::Parse {
                     file: file.to_path_buf(),
-                    message: e.to_string().trim_end().to_string(),
+                    message: crate::toml_path::unlocated_message(&e),
                 },
             })?;
         Validator { file }.plan(raw)

@@ -249,12 +249,12 @@ impl Line {
 /// A deserialization error, named by its key (a `[[section]]`'s by its id, like the validation's
 /// errors); `toml`'s own message where the text is not TOML or the key cannot be found.
 fn parse_error(text: &str, source: &Path, e: &toml::de::Error) -> LineError {
-    use crate::toml_path::{locate, string_at, KeyPath, Segment};
+    use crate::toml_path::{locate, string_at, unlocated_message, KeyPath, Segment};
     let file = source.to_path_buf();
     let Some(at) = locate(text, e) else {
         return LineError::Parse {
             file,
-            message: e.to_string().trim_end().to_string(),
+            message: unlocated_message(e),
         };
     };
     if let [Segment::Key(s), Segment::Index(i), rest @ ..] = at.path.0.as_slice() {
