@@ -89,6 +89,11 @@ fi
 # The commit the binary was built from: SSA_DRL_COMMIT, else this checkout's.
 commit="${SSA_DRL_COMMIT:-$(git rev-parse --short HEAD)}"
 echo "| $(date -u '+%Y-%m-%d %H:%M') | $((after - before)) more: $after of $total (started $started) | \`$command\` | $commit | $model | $machine |" >> "$readme"
-git add "$run" "$figures"
-git commit -q -m "$label: $after of $total cells"
+# Two chunks (e.g. the paper campaign and a pipeline, one worker each) may finish together: one
+# commit at a time, so neither fails on git's index lock.
+(
+  flock 9
+  git add "$run" "$figures"
+  git commit -q -m "$label: $after of $total cells"
+) 9> "$(git rev-parse --git-dir)/chunk-commit.lock"
 echo "chunk: committed $after of $total cells"
