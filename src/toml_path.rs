@@ -58,9 +58,7 @@ pub struct Located {
 /// TOML at all (a syntax error has no key), the error has no span, or no key contains it.
 pub fn locate(text: &str, error: &toml::de::Error) -> Option<Located> {
     let span = error.span()?;
-    // `toml` gives the document root an empty span at 0 (e.g. a missing top-level table), which
-    // every test below would place in the first key.
-    if span.is_empty() {
+    if is_the_whole_document(error) {
         return None;
     }
     let doc = DeTable::parse(text).ok()?;
@@ -83,10 +81,17 @@ pub fn locate(text: &str, error: &toml::de::Error) -> Option<Located> {
 /// the fault (a syntax error), the bare message where the fault is the whole document's (a
 /// missing top-level key, whose excerpt would point at the first line).
 pub fn unlocated_message(error: &toml::de::Error) -> String {
-    match error.span() {
-        Some(span) if span.is_empty() => format!("{} (top level)", error.message().trim_end()),
-        _ => error.to_string().trim_end().to_string(),
+    if is_the_whole_document(error) {
+        format!("{} (top level)", error.message().trim_end())
+    } else {
+        error.to_string().trim_end().to_string()
     }
+}
+
+/// `toml` gives the document root an empty span at 0 (e.g. for a missing top-level table); the
+/// span search would otherwise place it in the first key.
+fn is_the_whole_document(error: &toml::de::Error) -> bool {
+    error.span().is_some_and(|span| span.is_empty())
 }
 
 /// The string value at `path` (e.g. a `[[section]]`'s `id`), if there is one.
