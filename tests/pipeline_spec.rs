@@ -609,6 +609,11 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
             "choose one",
         ),
         (
+            "[ssa]\ndemonstration_kept = true",
+            "ssa.demonstration_kept",
+            "needs ssa.demonstration = \"optimal\"",
+        ),
+        (
             "[shield]\naction_levels = 1",
             "shield.action_levels",
             "at least 2",

@@ -207,19 +207,21 @@ impl CellHyper {
             copies: s.demonstration_copies,
             spread_s: s.demonstration_spread_s,
             noise: s.demonstration_noise,
+            kept: s.demonstration_kept,
         }
     }
 }
 
 /// The validated `ssa.demonstration*` keys: the kind, how many of D-hat's places it takes, over
-/// how many seconds around the schedule the copies' running times spread, and the DART noise
-/// of the copies after the first (action units).
+/// how many seconds around the schedule the copies' running times spread, the DART noise of the
+/// copies after the first (action units), and whether they hold their places in D-hat.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DemonstrationKeys {
     pub kind: Demonstration,
     pub copies: u32,
     pub spread_s: f64,
     pub noise: f64,
+    pub kept: bool,
 }
 
 /// Which sections a cell of `algo` in `variant` reads.

@@ -340,11 +340,15 @@ pub enum Admission {
 }
 
 /// D-hat (`eq:bestmemory`): the `N-hat` whole trajectories with the highest returns, best first.
+/// Places can be pinned ([`BestTrajectories::pin`], not in the paper): a pinned trajectory
+/// holds its place whatever its return, and the rest compete for the places left.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BestTrajectories {
     capacity: usize,
-    /// Sorted by return, highest first; equal returns in order of arrival.
+    /// The `pinned` first in order of arrival, then the rest sorted by return, highest first;
+    /// equal returns in order of arrival.
     kept: Vec<Trajectory>,
+    pinned: usize,
 }
 
 impl BestTrajectories {
@@ -352,23 +356,45 @@ impl BestTrajectories {
         BestTrajectories {
             capacity: config.capacity,
             kept: Vec::with_capacity(config.capacity + 1),
+            pinned: 0,
         }
     }
 
     /// Best in, worst out: keeps `tr` while the buffer is not full, or when its return beats the
-    /// worst kept one (which then leaves). Empty trajectories are rejected.
+    /// worst kept one that is not pinned (which then leaves). Empty trajectories are rejected,
+    /// and so is every offer once all places are pinned.
     pub fn offer(&mut self, tr: Trajectory) -> Admission {
-        if tr.is_empty() || !tr.return_.is_finite() {
+        if !Self::admissible(&tr) || self.pinned == self.capacity {
             return Admission::Rejected;
         }
-        let full = self.kept.len() == self.capacity;
+        let full = self.is_full();
         if full && self.worst_return().is_some_and(|w| tr.return_ <= w) {
             return Admission::Rejected;
         }
-        let at = self.kept.partition_point(|k| k.return_ >= tr.return_);
+        let competing = &self.kept[self.pinned..];
+        let at = self.pinned + competing.partition_point(|k| k.return_ >= tr.return_);
         self.kept.insert(at, tr);
         let evicted = full.then(|| self.kept.pop().expect("non-empty").return_);
         Admission::Kept { evicted }
+    }
+
+    /// Keeps `tr` in a place of its own for good (e.g. a demonstration that must not compete
+    /// with the agent's trajectories by return): it displaces the worst competing trajectory
+    /// if D-hat is full, and is rejected if it is empty or every place is pinned already.
+    pub fn pin(&mut self, tr: Trajectory) -> Admission {
+        if !Self::admissible(&tr) || self.pinned == self.capacity {
+            return Admission::Rejected;
+        }
+        let evicted = self
+            .is_full()
+            .then(|| self.kept.pop().expect("non-empty").return_);
+        self.kept.insert(self.pinned, tr);
+        self.pinned += 1;
+        Admission::Kept { evicted }
+    }
+
+    fn admissible(tr: &Trajectory) -> bool {
+        !tr.is_empty() && tr.return_.is_finite()
     }
 
     pub fn len(&self) -> usize {
@@ -383,17 +409,18 @@ impl BestTrajectories {
         self.kept.len() == self.capacity
     }
 
-    /// The kept trajectories, highest return first.
+    /// The kept trajectories: the pinned ones, then the rest, highest return first.
     pub fn trajectories(&self) -> &[Trajectory] {
         &self.kept
     }
 
+    /// The return an offer must beat once D-hat is full: the worst competing (not pinned) one.
     pub fn worst_return(&self) -> Option<f64> {
-        self.kept.last().map(Trajectory::return_)
+        self.kept[self.pinned..].last().map(Trajectory::return_)
     }
 
     pub fn best_return(&self) -> Option<f64> {
-        self.kept.first().map(Trajectory::return_)
+        self.kept.iter().map(Trajectory::return_).reduce(f64::max)
     }
 
     /// `B-hat`: `min(n, len)` distinct kept trajectories, uniformly at random (partial
@@ -652,6 +679,41 @@ mod tests {
             Admission::Rejected,
             "empty trajectories are not episodes"
         );
+    }
+
+    /// A pinned trajectory keeps its place however low its return; the others compete for
+    /// the places left, and with every place pinned nothing else enters.
+    #[test]
+    fn pinned_trajectories_hold_their_places() {
+        let mut d = BestTrajectories::new(&config(3, 1, 1));
+        let target = |_: &[f32]| 0.0;
+        d.offer(trajectory(0, -10.0, 4, target));
+        d.offer(trajectory(1, -20.0, 4, target));
+        d.offer(trajectory(2, -30.0, 4, target));
+        assert_eq!(
+            d.pin(trajectory(3, -500.0, 4, target)),
+            Admission::Kept {
+                evicted: Some(-30.0)
+            }
+        );
+        assert_eq!(d.worst_return(), Some(-20.0));
+        assert_eq!(
+            d.offer(trajectory(4, -15.0, 4, target)),
+            Admission::Kept {
+                evicted: Some(-20.0)
+            }
+        );
+        let kept: Vec<u64> = d.trajectories().iter().map(|t| t.episode).collect();
+        assert_eq!(kept, [3, 0, 4]);
+        assert_eq!(d.best_return(), Some(-10.0));
+        assert_eq!(d.pin(Trajectory::new(2, 6)), Admission::Rejected);
+        d.pin(trajectory(5, -600.0, 4, target));
+        d.pin(trajectory(6, -700.0, 4, target));
+        assert_eq!(d.pin(trajectory(7, -1.0, 4, target)), Admission::Rejected);
+        assert_eq!(d.offer(trajectory(8, 0.0, 4, target)), Admission::Rejected);
+        let kept: Vec<u64> = d.trajectories().iter().map(|t| t.episode).collect();
+        assert_eq!(kept, [3, 5, 6]);
+        assert_eq!(d.worst_return(), None);
     }
 
     #[test]

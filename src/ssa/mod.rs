@@ -292,10 +292,12 @@ pub struct SsaConfig {
 }
 
 /// A demonstration for D-hat: runs, each driven from the start behind the shield and offered
-/// to D-hat (a run given twice takes two places).
+/// to D-hat (a run given twice takes two places), or pinned there if `kept`: then no
+/// trajectory of the agent's displaces it, whatever the returns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Demonstrated {
     pub runs: Vec<DemoRun>,
+    pub kept: bool,
 }
 
 /// One demonstration run: the actions driven, and what mu-hat is to imitate at each step
@@ -714,7 +716,11 @@ pub fn run(
     if let (Variant::Ssa, Some(demo)) = (variant, &config.demonstration) {
         for run in &demo.runs {
             if let Some(trajectory) = drive_demonstration(&lp, run)? {
-                d_hat.offer(trajectory);
+                if demo.kept {
+                    d_hat.pin(trajectory);
+                } else {
+                    d_hat.offer(trajectory);
+                }
             }
         }
     }
@@ -1418,30 +1424,41 @@ mod tests {
         let driven_labelled = drive_demonstration(&lp, &labelled).unwrap().unwrap();
         assert!(driven_labelled.actions().iter().all(|&a| a == 0.5));
 
-        let go = |variant, demonstration| {
+        let go_in = |variant, demonstration, capacity| {
             let config = SsaConfig {
                 demonstration,
-                ..small_ssa(3, 8)
+                ..small_ssa(3, capacity)
             };
             small_sac_run(&shield, variant, &config)
         };
+        let go = |variant, demonstration| go_in(variant, demonstration, 8);
         let kept = |run: &SsaRun| -> Vec<u32> {
             run.training
                 .iter()
                 .map(|e| e.imitation.unwrap().kept)
                 .collect()
         };
-        let demo = |copies| {
+        let demo_of = |copies, kept| {
             Some(Demonstrated {
                 runs: vec![DemoRun::open_loop(profile.actions.clone()); copies],
+                kept,
             })
         };
+        let demo = |copies| demo_of(copies, false);
         let seeded = go(Variant::Ssa, demo(1));
         assert_eq!(kept(&seeded), [2, 3, 4]);
         assert_eq!(kept(&go(Variant::Ssa, None)), [1, 2, 3]);
         assert_eq!(kept(&go(Variant::Ssa, demo(3))), [4, 5, 6]);
         let check = seeded.imitation.as_ref().unwrap();
         assert_eq!(check.errors.mu_hat.len(), 4);
+        // Pinned in every place, the demonstration is all D-hat ever holds: no trajectory of
+        // the agent's (whose exploration gives it a noise floor above 0) enters.
+        let pinned = go_in(Variant::Ssa, demo_of(3, true), 3);
+        assert_eq!(kept(&pinned), [3, 3, 3]);
+        assert!(pinned
+            .training
+            .iter()
+            .all(|e| e.imitation.unwrap().noise_floor == 0.0));
         let shielded = go(Variant::Shield, demo(1));
         let plain = go(Variant::Shield, None);
         let key = |r: &SsaRun| -> Vec<_> { r.training.iter().map(|e| e.summary).collect() };

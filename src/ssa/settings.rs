@@ -54,6 +54,10 @@ fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
 fn is_default_backend(name: &String) -> bool {
     name == Backend::Ndarray.as_str()
 }
@@ -190,6 +194,13 @@ pub struct SsaSettings {
     /// is the open-loop profile). Written into the canonical TOML only when not 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub demonstration_noise: f64,
+    /// With a demonstration: its copies hold their places in D-hat for the whole training, so no
+    /// trajectory of the agent's displaces them by a higher return (false, the default: they
+    /// compete like any trajectory). A DART copy's return is its noisy run's, late where the
+    /// noise cost time, while its labels are the optimum's. Written into the canonical TOML
+    /// only when true.
+    #[serde(skip_serializing_if = "is_false")]
+    pub demonstration_kept: bool,
 }
 
 /// What seeds D-hat before training (`ssa.demonstration`); not in the paper.
@@ -201,7 +212,8 @@ pub enum Demonstration {
     None,
     /// The optimal-control baseline's minimum-energy profile at the scheduled time (the fastest
     /// profile where the schedule is below it), driven behind the shield: a safe demonstration
-    /// that competes with the agent's trajectories for D-hat's places by its return.
+    /// that competes with the agent's trajectories for D-hat's places by its return (unless
+    /// `ssa.demonstration_kept`).
     Optimal,
 }
 
@@ -251,6 +263,7 @@ impl Default for SsaSettings {
             demonstration_copies: 1,
             demonstration_spread_s: 0.0,
             demonstration_noise: 0.0,
+            demonstration_kept: false,
         }
     }
 }
@@ -266,6 +279,7 @@ pub struct SsaSectionConfig {
     pub demonstration_copies: u32,
     pub demonstration_spread_s: f64,
     pub demonstration_noise: f64,
+    pub demonstration_kept: bool,
 }
 
 impl SsaSettings {
@@ -304,6 +318,16 @@ impl SsaSettings {
             return Err(problem(key, "and ssa.demonstration_spread_s: choose one"));
         }
         Ok(noise)
+    }
+
+    fn demonstration_kept(&self) -> Checked<bool> {
+        if self.demonstration_kept && self.demonstration.is_none() {
+            return Err(problem(
+                "ssa.demonstration_kept",
+                "needs ssa.demonstration = \"optimal\"",
+            ));
+        }
+        Ok(self.demonstration_kept)
     }
 
     pub fn resolve(&self, training: &TrainingSectionConfig) -> Checked<SsaSectionConfig> {
@@ -380,6 +404,7 @@ impl SsaSettings {
                 demonstration_copies,
             )?,
             demonstration_noise: self.demonstration_noise(demonstration_copies)?,
+            demonstration_kept: self.demonstration_kept()?,
         })
     }
 }

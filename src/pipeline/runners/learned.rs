@@ -85,7 +85,8 @@ fn ssa_config(ctx: &CellContext) -> SsaConfig {
 /// `ssa.demonstration = "optimal"`: the optimal-control baseline in the cell's environment, one
 /// run per copy: its profile at the scheduled time (the fastest where the schedule is below it);
 /// or profiles at the running times of [`spread_extra_s`] around it; or, after the first copy,
-/// its feedback policy driven with noise behind `shield` ([`dart_run`], seeded by `seed`).
+/// its feedback policy driven with noise behind `shield` ([`dart_run`], seeded by `seed`); pinned
+/// in D-hat with `ssa.demonstration_kept`.
 fn demonstration(
     ctx: &CellContext,
     shield: &Shield,
@@ -128,7 +129,10 @@ fn demonstration(
         runs.resize(copies, runs[0].clone());
         runs
     };
-    Ok(Some(Demonstrated { runs }))
+    Ok(Some(Demonstrated {
+        runs,
+        kept: keys.kept,
+    }))
 }
 
 /// The stream of the agent seed the demonstration's noise is drawn from (none of the agent's).
