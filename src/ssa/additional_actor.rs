@@ -364,7 +364,7 @@ impl BestTrajectories {
     /// worst kept one that is not pinned (which then leaves). Empty trajectories are rejected,
     /// and so is every offer once all places are pinned.
     pub fn offer(&mut self, tr: Trajectory) -> Admission {
-        if !Self::admissible(&tr) || self.pinned == self.capacity {
+        if !self.has_place_for(&tr) {
             return Admission::Rejected;
         }
         let full = self.is_full();
@@ -382,7 +382,7 @@ impl BestTrajectories {
     /// with the agent's trajectories by return): it displaces the worst competing trajectory
     /// if D-hat is full, and is rejected if it is empty or every place is pinned already.
     pub fn pin(&mut self, tr: Trajectory) -> Admission {
-        if !Self::admissible(&tr) || self.pinned == self.capacity {
+        if !self.has_place_for(&tr) {
             return Admission::Rejected;
         }
         let evicted = self
@@ -393,8 +393,9 @@ impl BestTrajectories {
         Admission::Kept { evicted }
     }
 
-    fn admissible(tr: &Trajectory) -> bool {
-        !tr.is_empty() && tr.return_.is_finite()
+    /// A non-empty trajectory with a finite return, and a place not pinned for it to take.
+    fn has_place_for(&self, tr: &Trajectory) -> bool {
+        !tr.is_empty() && tr.return_.is_finite() && self.pinned < self.capacity
     }
 
     pub fn len(&self) -> usize {

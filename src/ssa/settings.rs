@@ -299,9 +299,7 @@ impl SsaSettings {
     /// "optimal"` and at least two copies to act on.
     fn demonstration_option(&self, key: &str, value: f64, copies: u32) -> Checked<f64> {
         let value = non_negative(key, value)?;
-        if value > 0.0 && self.demonstration.is_none() {
-            return Err(problem(key, "needs ssa.demonstration = \"optimal\""));
-        }
+        self.needs_demonstration(key, value > 0.0)?;
         if value > 0.0 && copies < 2 {
             return Err(problem(
                 key,
@@ -321,13 +319,17 @@ impl SsaSettings {
     }
 
     fn demonstration_kept(&self) -> Checked<bool> {
-        if self.demonstration_kept && self.demonstration.is_none() {
-            return Err(problem(
-                "ssa.demonstration_kept",
-                "needs ssa.demonstration = \"optimal\"",
-            ));
+        let kept = self.demonstration_kept;
+        self.needs_demonstration("ssa.demonstration_kept", kept)?;
+        Ok(kept)
+    }
+
+    /// A key that is set (`set`) acts on the demonstration, so it needs one.
+    fn needs_demonstration(&self, key: &str, set: bool) -> Checked<()> {
+        if set && self.demonstration.is_none() {
+            return Err(problem(key, "needs ssa.demonstration = \"optimal\""));
         }
-        Ok(self.demonstration_kept)
+        Ok(())
     }
 
     pub fn resolve(&self, training: &TrainingSectionConfig) -> Checked<SsaSectionConfig> {
