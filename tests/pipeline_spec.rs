@@ -614,6 +614,16 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
             "needs ssa.demonstration = \"optimal\"",
         ),
         (
+            "[ssa]\ndemonstration = \"optimal\"\ndemonstration_copies = 5\ndemonstration_expert = \"on-time\"",
+            "ssa.demonstration_expert",
+            "needs ssa.demonstration_noise > 0",
+        ),
+        (
+            "[ssa]\ndemonstration_expert = \"punctual\"",
+            "ssa.demonstration_expert",
+            "unknown variant `punctual`, expected `feedback` or `on-time`",
+        ),
+        (
             "[shield]\naction_levels = 1",
             "shield.action_levels",
             "at least 2",

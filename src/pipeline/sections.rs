@@ -25,7 +25,9 @@ use crate::agents::{DdpgConfig, SacConfig};
 use crate::nn::Backend;
 pub(super) use crate::settings::{problem, Checked, Problem};
 use crate::shield::{Monitor, ShieldConfig, Spec};
-use crate::ssa::settings::{Demonstration, SsaSectionConfig, TrainingSectionConfig};
+use crate::ssa::settings::{
+    Demonstration, DemonstrationExpert, SsaSectionConfig, TrainingSectionConfig,
+};
 pub use crate::ssa::settings::{SsaSettings, TrainingSettings, TreeDepth};
 use crate::ssa::training::TrainingConfig;
 use crate::ssa::SsaConfig;
@@ -208,13 +210,15 @@ impl CellHyper {
             spread_s: s.demonstration_spread_s,
             noise: s.demonstration_noise,
             kept: s.demonstration_kept,
+            expert: s.demonstration_expert,
         }
     }
 }
 
 /// The validated `ssa.demonstration*` keys: the kind, how many of D-hat's places it takes, over
 /// how many seconds around the schedule the copies' running times spread, the DART noise of the
-/// copies after the first (action units), and whether they hold their places in D-hat.
+/// copies after the first (action units) and the DP policy that labels them, and whether they
+/// hold their places in D-hat.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DemonstrationKeys {
     pub kind: Demonstration,
@@ -222,6 +226,7 @@ pub struct DemonstrationKeys {
     pub spread_s: f64,
     pub noise: f64,
     pub kept: bool,
+    pub expert: DemonstrationExpert,
 }
 
 /// Which sections a cell of `algo` in `variant` reads.

@@ -201,6 +201,12 @@ pub struct SsaSettings {
     /// only when true.
     #[serde(skip_serializing_if = "is_false")]
     pub demonstration_kept: bool,
+    /// With `demonstration_noise`: the DP policy that drives and labels the DART copies
+    /// (`feedback`, the default: one price of time, the schedule's, from every state; `on-time`:
+    /// the price that keeps each state's clock to the schedule, so a label behind the clock wins
+    /// the time back). Written into the canonical TOML only when not the default.
+    #[serde(skip_serializing_if = "DemonstrationExpert::is_default")]
+    pub demonstration_expert: DemonstrationExpert,
 }
 
 /// What seeds D-hat before training (`ssa.demonstration`); not in the paper.
@@ -220,6 +226,24 @@ pub enum Demonstration {
 impl Demonstration {
     pub fn is_none(&self) -> bool {
         *self == Demonstration::None
+    }
+}
+
+/// The DP policy of the DART copies (`ssa.demonstration_expert`); not in the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DemonstrationExpert {
+    /// [`crate::baselines::optimal::Feedback`] at the schedule's price of time: a state behind
+    /// the clock is driven as if it were on time.
+    #[default]
+    Feedback,
+    /// [`crate::baselines::optimal::OnTimeFeedback`] to the schedule's arrival.
+    OnTime,
+}
+
+impl DemonstrationExpert {
+    fn is_default(&self) -> bool {
+        *self == DemonstrationExpert::default()
     }
 }
 
@@ -264,6 +288,7 @@ impl Default for SsaSettings {
             demonstration_spread_s: 0.0,
             demonstration_noise: 0.0,
             demonstration_kept: false,
+            demonstration_expert: DemonstrationExpert::Feedback,
         }
     }
 }
@@ -280,6 +305,7 @@ pub struct SsaSectionConfig {
     pub demonstration_spread_s: f64,
     pub demonstration_noise: f64,
     pub demonstration_kept: bool,
+    pub demonstration_expert: DemonstrationExpert,
 }
 
 impl SsaSettings {
@@ -322,6 +348,18 @@ impl SsaSettings {
         let kept = self.demonstration_kept;
         self.needs_demonstration("ssa.demonstration_kept", kept)?;
         Ok(kept)
+    }
+
+    /// An expert other than the default labels DART copies: it needs `demonstration_noise`.
+    fn demonstration_expert(&self) -> Checked<DemonstrationExpert> {
+        let expert = self.demonstration_expert;
+        if !expert.is_default() && self.demonstration_noise == 0.0 {
+            return Err(problem(
+                "ssa.demonstration_expert",
+                "drives the DART copies: needs ssa.demonstration_noise > 0",
+            ));
+        }
+        Ok(expert)
     }
 
     /// A key that is set (`set`) acts on the demonstration, so it needs one.
@@ -407,6 +445,7 @@ impl SsaSettings {
             )?,
             demonstration_noise: self.demonstration_noise(demonstration_copies)?,
             demonstration_kept: self.demonstration_kept()?,
+            demonstration_expert: self.demonstration_expert()?,
         })
     }
 }

@@ -157,6 +157,23 @@ fn mode_index(mode: Mode) -> usize {
     }
 }
 
+/// Per value slot (the last step's mode, [`Rules::slot`]), the modes ([`mode_index`]) the next
+/// step may take: any under `free`; no braking right after traction nor traction right after
+/// braking under `switching`.
+fn next_modes(rules: Rules) -> &'static [&'static [usize]] {
+    match rules {
+        Rules::Free => &[&[0, 1, 2]],
+        Rules::Switching => &[&[0, 1], &[0, 1, 2], &[2, 1]],
+    }
+}
+
+/// `layer` (one slot of a step's values or times) at the successor speed of `entry`.
+#[inline]
+fn successor(layer: &[f64], entry: &Entry) -> f64 {
+    let j = entry.next as usize;
+    layer[j] + f64::from(entry.frac) * (layer[j + 1] - layer[j])
+}
+
 /// The running-time constraint.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TimeLimit {
@@ -844,39 +861,97 @@ impl Solver {
                 }
             }
         }
-        let na = self.actions.len();
         for k in (0..n - 1).rev() {
             let (head, tail) = values.split_at_mut((k + 1) * layer);
             let next = &tail[..layer];
             let here = &mut head[k * layer..];
-            let base = self.offsets[k];
             for i in 0..self.rows[k] {
-                let row = &self.table[base + i * na..base + (i + 1) * na];
-                // Best continuation per mode of this step (index by mode_index).
-                let mut best = [INFEASIBLE; 3];
-                for (entry, &mode) in row.iter().zip(&self.action_modes) {
-                    if entry.next == u32::MAX {
-                        continue;
-                    }
-                    let v = &next[rules.slot(mode) * nv..];
-                    let j = entry.next as usize;
-                    let to_go = v[j] + f64::from(entry.frac) * (v[j + 1] - v[j]);
-                    let q = f64::from(entry.cost) + lambda * f64::from(entry.dt_s) + to_go;
-                    let m = mode_index(mode);
-                    best[m] = best[m].min(q);
-                }
-                let [t, c, b] = best;
-                match rules {
-                    Rules::Free => here[i] = t.min(c).min(b).min(INFEASIBLE),
-                    Rules::Switching => {
-                        here[i] = t.min(c).min(INFEASIBLE); // after traction
-                        here[nv + i] = t.min(c).min(b).min(INFEASIBLE); // after coasting
-                        here[2 * nv + i] = b.min(c).min(INFEASIBLE); // after braking
-                    }
+                let best = self.best_per_mode(rules, lambda, next, k, i);
+                for (slot, modes) in next_modes(rules).iter().enumerate() {
+                    here[slot * nv + i] =
+                        modes.iter().map(|&m| best[m].0).fold(INFEASIBLE, f64::min);
                 }
             }
         }
         values
+    }
+
+    /// Step `k`'s row of grid speed `i` in the transition table.
+    #[inline]
+    fn row(&self, k: usize, i: usize) -> &[Entry] {
+        let (base, na) = (self.offsets[k], self.actions.len());
+        &self.table[base + i * na..base + (i + 1) * na]
+    }
+
+    /// The best grid action from grid speed `i` of step `k`, per mode of the step (indexed by
+    /// [`mode_index`]): `cost + lambda dt + value to go` on `next` (step `k + 1`'s layer), and
+    /// the action's index in the row (`usize::MAX` where no action of that mode is admissible).
+    #[inline]
+    fn best_per_mode(
+        &self,
+        rules: Rules,
+        lambda: f64,
+        next: &[f64],
+        k: usize,
+        i: usize,
+    ) -> [(f64, usize); 3] {
+        let nv = self.speeds_mps.len();
+        let mut best = [(INFEASIBLE, usize::MAX); 3];
+        for (a, (entry, &mode)) in self.row(k, i).iter().zip(&self.action_modes).enumerate() {
+            if entry.next == u32::MAX {
+                continue;
+            }
+            let to_go = successor(&next[rules.slot(mode) * nv..], entry);
+            let q = f64::from(entry.cost) + lambda * f64::from(entry.dt_s) + to_go;
+            let m = mode_index(mode);
+            if q < best[m].0 {
+                best[m] = (q, a);
+            }
+        }
+        best
+    }
+
+    /// The running time to go (s) of the greedy policy on the grid of `values` (the value
+    /// function of `lambda`, [`Solver::backward`]) from every state, laid out like `values`:
+    /// each state's best action's duration plus the time to go of its successor. Where the
+    /// value is infeasible it is [`INFEASIBLE`] too.
+    fn time_to_go(&self, rules: Rules, lambda: f64, values: &[f64]) -> Vec<f64> {
+        let n = self.env.n_steps() as usize;
+        let nv = self.speeds_mps.len();
+        let layer = rules.mode_slots() * nv;
+        let mut times = vec![INFEASIBLE; n * layer];
+        let last = &mut times[(n - 1) * layer..];
+        for (i, stop) in self.stops.iter().enumerate() {
+            let Some(stop) = stop else { continue };
+            for prev in [Mode::Traction, Mode::Coasting, Mode::Braking] {
+                if rules.allows(prev, stop.mode) {
+                    last[rules.slot(prev) * nv + i] = stop.dt_s;
+                }
+            }
+        }
+        for k in (0..n - 1).rev() {
+            let next_values = &values[(k + 1) * layer..(k + 2) * layer];
+            let (head, tail) = times.split_at_mut((k + 1) * layer);
+            let next_times = &tail[..layer];
+            let here = &mut head[k * layer..];
+            for i in 0..self.rows[k] {
+                let best = self.best_per_mode(rules, lambda, next_values, k, i);
+                for (slot, modes) in next_modes(rules).iter().enumerate() {
+                    let Some(&m) = modes
+                        .iter()
+                        .filter(|&&m| best[m].0 < FEASIBLE_BELOW)
+                        .min_by(|&&x, &&y| best[x].0.total_cmp(&best[y].0))
+                    else {
+                        continue;
+                    };
+                    let a = best[m].1;
+                    let entry = &self.row(k, i)[a];
+                    let to_go = &next_times[rules.slot(self.action_modes[a]) * nv..];
+                    here[slot * nv + i] = f64::from(entry.dt_s) + successor(to_go, entry);
+                }
+            }
+        }
+        times
     }
 
     /// Interpolated value of speed `v` in the layer of step `k` and `slot`.
@@ -979,6 +1054,36 @@ impl Solver {
         }
     }
 
+    /// The DP as a feedback controller that keeps to arriving at `arrival_s` (s on the clock):
+    /// [`OnTimeFeedback`] on a ladder of prices of time around `lambda_kwh_per_s` (e.g. the
+    /// solution's for that arrival).
+    pub fn on_time_feedback(
+        &self,
+        rules: Rules,
+        lambda_kwh_per_s: f64,
+        arrival_s: f64,
+    ) -> OnTimeFeedback<'_> {
+        let rungs = on_time_ladder()
+            .map(|factor| lambda_kwh_per_s * factor)
+            .chain([MINIMUM_TIME_LAMBDA])
+            .map(|lambda| {
+                let values = self.backward(rules, lambda);
+                let time_to_go_s = self.time_to_go(rules, lambda, &values);
+                Rung {
+                    lambda,
+                    values,
+                    time_to_go_s,
+                }
+            })
+            .collect();
+        OnTimeFeedback {
+            solver: self,
+            rules,
+            arrival_s,
+            rungs,
+        }
+    }
+
     /// Replays `actions` through `run_episode`: the solution's numbers are the environment's.
     fn solution(
         &self,
@@ -1019,6 +1124,69 @@ impl Feedback<'_> {
             .solver
             .greedy_step(self.rules, self.lambda, &self.values, state)?;
         Ok(step.action)
+    }
+}
+
+/// The prices of time of [`OnTimeFeedback`]'s ladder, as factors of the arrival's own: a
+/// quarter of it to 16 times, each sqrt(2) above the last (`2^(i/2)`, `i = -4..=8`, in exact
+/// powers of two times 1 or sqrt(2)); the minimum-time price tops it.
+fn on_time_ladder() -> impl Iterator<Item = f64> {
+    (-4..=8).map(|i: i32| {
+        let power = 2f64.powi(i.div_euclid(2));
+        if i.rem_euclid(2) == 1 {
+            power * std::f64::consts::SQRT_2
+        } else {
+            power
+        }
+    })
+}
+
+/// One price of time of [`OnTimeFeedback`]: its value function and its time to go.
+struct Rung {
+    lambda: f64,
+    values: Vec<f64>,
+    time_to_go_s: Vec<f64>,
+}
+
+/// The DP's policy that keeps to an arrival time from any state: the policy of the cheapest
+/// price of time on a ladder whose running time to go (on the DP's grid) fits in the time left
+/// to the arrival; the fastest where none does. A train behind its clock buys time back with
+/// energy, one ahead of it spends the slack on saving energy, where [`Feedback`] of one price
+/// drives every state as if it were on time.
+pub struct OnTimeFeedback<'a> {
+    solver: &'a Solver,
+    rules: Rules,
+    arrival_s: f64,
+    /// Ascending in the price of time (so descending in the time to go).
+    rungs: Vec<Rung>,
+}
+
+impl OnTimeFeedback<'_> {
+    /// The action from `state`; an error where no action keeps the run on the DP's grid.
+    pub fn action(&self, state: &EnvState) -> Result<f64, OptimalError> {
+        let rung = self.rung(state);
+        let step = self
+            .solver
+            .greedy_step(self.rules, rung.lambda, &rung.values, state)?;
+        Ok(step.action)
+    }
+
+    /// The cheapest rung whose time to go from `state` fits in the time left; else the last.
+    fn rung(&self, state: &EnvState) -> &Rung {
+        let left_s = self.arrival_s - state.time_s;
+        let (solver, rules) = (self.solver, self.rules);
+        let fits = |r: &&Rung| {
+            let to_go_s = solver.value_at(
+                &r.time_to_go_s,
+                rules.mode_slots(),
+                state.step as usize,
+                rules.slot(state.mode),
+                state.vel_mps,
+            );
+            to_go_s <= left_s
+        };
+        let last = self.rungs.last().expect("the ladder is never empty");
+        self.rungs.iter().find(fits).unwrap_or(last)
     }
 }
 
@@ -1100,6 +1268,66 @@ pub(super) mod tests {
             "{left} s against {profile_left} s"
         );
     }
+
+    /// The on-time feedback keeps the clock where one price of time does not: from rest on
+    /// time it drives the optimum's run (within 1 s and 1.5 % of its energy); on a train that
+    /// starts behind its clock by half the section's slack (schedule minus minimum running
+    /// time) it arrives within 1 s of the arrival, where the fixed price arrives the whole delay
+    /// late; on one as far ahead of its clock it spends the lead on energy, within 1 s of the
+    /// arrival too. Never an overspeed; on an uphill and a downhill section (measured: 0.1-0.5 s
+    /// early in every case, delays 4.7 s and 9.7 s).
+    #[test]
+    fn the_on_time_feedback_wins_back_a_late_start() {
+        let config = OptimalConfig::default();
+        for id in ["up-4", "down-2"] {
+            let solver = solver(id, &config);
+            let solution = solver.solve(config.rules, SCHEDULED).unwrap();
+            let fastest = solver.solve(config.rules, TimeLimit::MinimumTime).unwrap();
+            let (arrival_s, lambda) = (solution.running_time_s(), solution.lambda_kwh_per_s);
+            let fixed = solver.feedback(config.rules, lambda);
+            let on_time = solver.on_time_feedback(config.rules, lambda, arrival_s);
+            let delay_s = (arrival_s - fastest.running_time_s()) / 2.0;
+            let drive = |clock_s: f64, policy: &dyn Fn(&EnvState) -> f64| {
+                let mut state = EnvState {
+                    time_s: clock_s,
+                    ..solver.env().initial_state()
+                };
+                let mut energy_kwh = 0.0;
+                while !state.done {
+                    let step = solver.env().transition(&state, policy(&state)).unwrap();
+                    assert!(!step.overspeed, "{id}: overspeed at {} m", state.loc_m);
+                    energy_kwh += step.energy_traction_kwh - step.energy_regen_kwh;
+                    state = step.next;
+                }
+                (state.time_s - arrival_s, energy_kwh)
+            };
+            let fixed_policy = |s: &EnvState| fixed.action(s).unwrap();
+            let on_time_policy = |s: &EnvState| on_time.action(s).unwrap();
+            let (on_time_late_s, on_time_kwh) = drive(0.0, &on_time_policy);
+            let optimum_kwh = solution.energy_net_kwh();
+            assert!(on_time_late_s.abs() < 1.0, "{id}: {on_time_late_s} s late");
+            assert!(
+                on_time_kwh < optimum_kwh * 1.015,
+                "{id}: {on_time_kwh} kWh against {optimum_kwh}"
+            );
+            let (fixed_late_s, _) = drive(delay_s, &fixed_policy);
+            let (won_back_late_s, _) = drive(delay_s, &on_time_policy);
+            assert!(fixed_late_s > delay_s - 1.0, "{id}: {fixed_late_s} s");
+            assert!(
+                won_back_late_s.abs() < 1.0,
+                "{id}: {won_back_late_s} s late after a {delay_s} s delay"
+            );
+            let (fixed_early_late_s, fixed_early_kwh) = drive(-delay_s, &fixed_policy);
+            let (lead_late_s, lead_kwh) = drive(-delay_s, &on_time_policy);
+            assert!(
+                fixed_early_late_s < 1.0 - delay_s,
+                "{id}: {fixed_early_late_s} s"
+            );
+            assert!(lead_late_s.abs() < 1.0, "{id}: {lead_late_s} s late");
+            assert!(lead_kwh < fixed_early_kwh, "{id}: {lead_kwh} kWh");
+        }
+    }
+
     /// How close below the limit the bisection with the fine replay lands (s).
     pub(super) const TIGHT_TIME_S: f64 = 0.05;
 

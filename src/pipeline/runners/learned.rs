@@ -24,7 +24,9 @@ use super::{
 };
 use crate::agents::noise::standard_normal;
 use crate::agents::Agent;
-use crate::baselines::optimal::{Feedback, OptimalConfig, OptimalError, Solver, TimeLimit};
+use crate::baselines::optimal::{
+    Feedback, OnTimeFeedback, OptimalConfig, OptimalError, Solver, TimeLimit,
+};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Activation, Mlp, MlpSpec};
 use crate::pipeline::cell::{Cell, CellConfig};
@@ -34,9 +36,9 @@ use crate::pipeline::saved_model::{
 use crate::pipeline::sections::CellHyper;
 use crate::pipeline::vocabulary::{Algo, Experiment, ExperimentConfig, Variant};
 use crate::shield::Shield;
-use crate::sim::env::TrainEnv;
+use crate::sim::env::{EnvState, TrainEnv};
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
-use crate::ssa::settings::Demonstration;
+use crate::ssa::settings::{Demonstration, DemonstrationExpert};
 use crate::ssa::training::{ObsNormalizer, OBS_DIM};
 use crate::ssa::{DemoRun, Demonstrated, SsaConfig};
 
@@ -117,13 +119,22 @@ fn demonstration(
             .collect::<Result<_, RunnerError>>()?
     } else {
         let profile = solve(config.time).map_err(failed)?;
+        let arrival_s = profile.running_time_s();
         let mut runs = vec![DemoRun::open_loop(profile.actions)];
         if keys.noise > 0.0 {
-            let feedback = solver.feedback(config.rules, profile.lambda_kwh_per_s);
+            let lambda = profile.lambda_kwh_per_s;
+            let expert = match keys.expert {
+                DemonstrationExpert::Feedback => {
+                    Expert::Feedback(solver.feedback(config.rules, lambda))
+                }
+                DemonstrationExpert::OnTime => {
+                    Expert::OnTime(solver.on_time_feedback(config.rules, lambda, arrival_s))
+                }
+            };
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(DEMONSTRATION_STREAM);
             while runs.len() < copies {
-                runs.push(dart_run(shield, &feedback, keys.noise, &mut rng)?);
+                runs.push(dart_run(shield, &expert, keys.noise, &mut rng)?);
             }
         }
         runs.resize(copies, runs[0].clone());
@@ -135,17 +146,35 @@ fn demonstration(
     }))
 }
 
+/// The DP policy that drives and labels the DART copies (`ssa.demonstration_expert`).
+enum Expert<'a> {
+    Feedback(Feedback<'a>),
+    OnTime(OnTimeFeedback<'a>),
+}
+
+impl Expert<'_> {
+    /// The action from `state`, if the policy has one (the state is on the DP's grid).
+    fn action(&self, state: &EnvState) -> Option<f64> {
+        match self {
+            Expert::Feedback(f) => f.action(state),
+            Expert::OnTime(f) => f.action(state),
+        }
+        .ok()
+    }
+}
+
 /// The stream of the agent seed the demonstration's noise is drawn from (none of the agent's).
 const DEMONSTRATION_STREAM: u64 = 0xDA27;
 
-/// DART (Laskey et al., 2017): the DP's feedback policy driven from rest behind the shield with
-/// N(0, noise^2) added to each action (clamped to [-1, 1]), each step labelled with the
-/// policy's own action at the state reached (as the shield would let it through), so a clone
-/// learns what the optimum does beside its path. Where the noise leaves the DP's grid (no
-/// feasible action), the rest of the run follows the shield's replacement of the noisy action.
+/// DART (Laskey et al., 2017): the DP's feedback policy `expert` (`ssa.demonstration_expert`)
+/// driven from rest behind the shield with N(0, noise^2) added to each action (clamped to
+/// [-1, 1]), each step labelled with the policy's own action at the state reached (as the
+/// shield would let it through), so a clone learns what the optimum does beside its path. Where
+/// the noise leaves the DP's grid (`expert` has no action), the rest of the run follows the
+/// shield's replacement of the noisy action.
 fn dart_run(
     shield: &Shield,
-    feedback: &Feedback<'_>,
+    expert: &Expert<'_>,
     noise: f64,
     rng: &mut ChaCha8Rng,
 ) -> Result<DemoRun, RunnerError> {
@@ -154,7 +183,7 @@ fn dart_run(
     let mut s = shield.initial_state();
     let (mut actions, mut targets) = (Vec::new(), Vec::new());
     while !s.env.done {
-        let expert = feedback.action(&s.env).ok();
+        let expert = expert.action(&s.env);
         let noise_draw = noise * f64::from(standard_normal(rng));
         let driven = (expert.unwrap_or(0.0) + noise_draw).clamp(-1.0, 1.0);
         let decision = shield.decide(&s, driven).map_err(failed)?;
@@ -532,7 +561,7 @@ mod tests {
         let config = OptimalConfig::default();
         let solver = Solver::new(section, line.vehicle(), &config).unwrap();
         let profile = solver.solve(config.rules, config.time).unwrap();
-        let feedback = solver.feedback(config.rules, profile.lambda_kwh_per_s);
+        let feedback = Expert::Feedback(solver.feedback(config.rules, profile.lambda_kwh_per_s));
         let env = crate::sim::env::TrainEnv::new(section, line.vehicle(), &config.env).unwrap();
         let shield = Shield::new(&env, &crate::shield::ShieldConfig::default()).unwrap();
         let run = |noise, seed| {
@@ -565,6 +594,48 @@ mod tests {
             })
             .collect();
         assert_eq!(Some(&executed), clean.targets.as_ref());
+    }
+
+    /// What `demonstration_expert = "on-time"` is for: with the screens' noise (0.1) the fixed
+    /// price's DART copies arrive late (each noisy step that cost time stays lost), the on-time
+    /// expert's within 2 s of the profile's arrival; ten seeds on a downhill and an uphill
+    /// section (measured: down-2 fixed +2.7 to +10.3 s, on-time -1.4 to +0.2 s; up-4 fixed
+    /// -1.8 to +4.5 s, on-time -1.4 to +0.6 s).
+    #[test]
+    fn on_time_dart_copies_keep_to_the_schedule() {
+        let line = Line::shipped();
+        let config = OptimalConfig::default();
+        for id in ["down-2", "up-4"] {
+            let section = line.section(id).unwrap();
+            let solver = Solver::new(section, line.vehicle(), &config).unwrap();
+            let profile = solver.solve(config.rules, config.time).unwrap();
+            let (lambda, arrival_s) = (profile.lambda_kwh_per_s, profile.running_time_s());
+            let env = TrainEnv::new(section, line.vehicle(), &config.env).unwrap();
+            let shield = Shield::new(&env, &crate::shield::ShieldConfig::default()).unwrap();
+            let late_s = |expert: &Expert<'_>| -> Vec<f64> {
+                (1..=10)
+                    .map(|seed| {
+                        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                        let run = dart_run(&shield, expert, 0.1, &mut rng).unwrap();
+                        let mut s = shield.initial_state();
+                        for &a in &run.actions {
+                            s = shield.decide(&s, a).unwrap().checked.next;
+                        }
+                        assert!(s.env.done);
+                        s.env.time_s - arrival_s
+                    })
+                    .collect()
+            };
+            let fixed = late_s(&Expert::Feedback(solver.feedback(config.rules, lambda)));
+            let on_time = late_s(&Expert::OnTime(solver.on_time_feedback(
+                config.rules,
+                lambda,
+                arrival_s,
+            )));
+            let mean_abs = |v: &[f64]| v.iter().map(|x| x.abs()).sum::<f64>() / v.len() as f64;
+            assert!(on_time.iter().all(|l| l.abs() < 2.0), "{id}: {on_time:?}");
+            assert!(mean_abs(&on_time) < mean_abs(&fixed), "{id}: {fixed:?}");
+        }
     }
 
     /// What the spread is for: the DP's profiles at its running times arrive at distinct times,
