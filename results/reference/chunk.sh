@@ -10,8 +10,9 @@
 #   results/reference/chunk.sh pipelines/beyond.toml 50 beyond/all-sections
 #
 # SSA_DRL_BIN (default target/release/ssa-drl) is the binary; build it first. SSA_DRL_JOBS: the
-# workers (default: the cores). SSA_DRL_MODELS: see publish below. The full tree stays untracked under results/reproduce-<PROFILE>/
-# (results/<pipeline name>/ for a pipeline).
+# workers (default: the cores). SSA_DRL_MODELS: see publish below. SSA_DRL_FIGURES=1: commit
+# the figures too (see the commit below). The full tree stays untracked under
+# results/reproduce-<PROFILE>/ (results/<pipeline name>/ for a pipeline).
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 target="${1:?usage: chunk.sh PROFILE|PIPELINE.toml [MINUTES] [PUBLISHED]}"
@@ -89,11 +90,25 @@ fi
 # The commit the binary was built from: SSA_DRL_COMMIT, else this checkout's.
 commit="${SSA_DRL_COMMIT:-$(git rev-parse --short HEAD)}"
 echo "| $(date -u '+%Y-%m-%d %H:%M') | $((after - before)) more: $after of $total (started $started) | \`$command\` | $commit | $model | $machine |" >> "$readme"
+# The figures (PNG and SVG, megabytes each that git cannot delta) are committed with the last
+# chunk of a run, or where SSA_DRL_FIGURES=1 (e.g. a session's last chunk); every other chunk
+# commits the tables (which the `reference_results` test rebuilds) and puts the committed
+# figures back in the working tree.
+figures_too=0
+if [ "$after" -eq "$total" ] || [ "${SSA_DRL_FIGURES:-0}" = 1 ]; then figures_too=1; fi
 # Two chunks (e.g. the paper campaign and a pipeline, one worker each) may finish together: one
 # commit at a time, so neither fails on git's index lock.
 (
   flock 9
-  git add "$run" "$figures"
+  if [ "$figures_too" = 1 ]; then
+    git add "$run" "$figures"
+  else
+    git add "$run" "$figures/tables"
+  fi
   git commit -q -m "$label: $after of $total cells"
+  if [ "$figures_too" = 0 ]; then
+    git checkout -q -- "$figures"
+    git clean -fq -- "$figures"
+  fi
 ) 9> "$(git rev-parse --git-dir)/chunk-commit.lock"
-echo "chunk: committed $after of $total cells"
+echo "chunk: committed $after of $total cells$([ "$figures_too" = 1 ] && echo ", figures too")"
