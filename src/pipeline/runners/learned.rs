@@ -596,45 +596,60 @@ mod tests {
         assert_eq!(Some(&executed), clean.targets.as_ref());
     }
 
-    /// What `demonstration_expert = "on-time"` is for: with the screens' noise (0.1) the fixed
-    /// price's DART copies arrive late (each noisy step that cost time stays lost), the on-time
-    /// expert's within 2 s of the profile's arrival; ten seeds on a downhill and an uphill
-    /// section (measured: down-2 fixed +2.7 to +10.3 s, on-time -1.4 to +0.2 s; up-4 fixed
-    /// -1.8 to +4.5 s, on-time -1.4 to +0.6 s).
+    /// What `demonstration_expert = "on-time"` does, and what it costs: with the screens' noise
+    /// (0.1) the fixed price's DART copies arrive late (each noisy step that cost time stays
+    /// lost), the on-time expert's within 2 s of the profile's arrival, closer on average; but
+    /// its copies buy the time back with energy, more than the fixed price's copies spend, on the
+    /// tenth screen's sections (ten seeds each; measured: down-2 fixed +2.7 to +10.3 s late at
+    /// 25.1 kWh net, on-time -1.4 to +0.2 s at 28.1; down-7 -4.8 against -3.1 kWh, the
+    /// profile -5.8; the screen's clones inherit it).
     #[test]
-    fn on_time_dart_copies_keep_to_the_schedule() {
+    fn on_time_dart_copies_keep_to_the_schedule_at_a_price() {
         let line = Line::shipped();
         let config = OptimalConfig::default();
-        for id in ["down-2", "up-4"] {
+        for id in ["down-2", "down-5", "down-6", "down-7", "up-4"] {
             let section = line.section(id).unwrap();
             let solver = Solver::new(section, line.vehicle(), &config).unwrap();
             let profile = solver.solve(config.rules, config.time).unwrap();
             let (lambda, arrival_s) = (profile.lambda_kwh_per_s, profile.running_time_s());
             let env = TrainEnv::new(section, line.vehicle(), &config.env).unwrap();
             let shield = Shield::new(&env, &crate::shield::ShieldConfig::default()).unwrap();
-            let late_s = |expert: &Expert<'_>| -> Vec<f64> {
+            // (s late, kWh net) of each seed's copy, driven behind the shield.
+            let copies = |expert: &Expert<'_>| -> Vec<(f64, f64)> {
                 (1..=10)
                     .map(|seed| {
                         let mut rng = ChaCha8Rng::seed_from_u64(seed);
                         let run = dart_run(&shield, expert, 0.1, &mut rng).unwrap();
-                        let mut s = shield.initial_state();
+                        let (mut s, mut kwh) = (shield.initial_state(), 0.0);
                         for &a in &run.actions {
-                            s = shield.decide(&s, a).unwrap().checked.next;
+                            let checked = shield.decide(&s, a).unwrap().checked;
+                            kwh += checked.step.energy_traction_kwh - checked.step.energy_regen_kwh;
+                            s = checked.next;
                         }
                         assert!(s.env.done);
-                        s.env.time_s - arrival_s
+                        (s.env.time_s - arrival_s, kwh)
                     })
                     .collect()
             };
-            let fixed = late_s(&Expert::Feedback(solver.feedback(config.rules, lambda)));
-            let on_time = late_s(&Expert::OnTime(solver.on_time_feedback(
+            let fixed = copies(&Expert::Feedback(solver.feedback(config.rules, lambda)));
+            let on_time = copies(&Expert::OnTime(solver.on_time_feedback(
                 config.rules,
                 lambda,
                 arrival_s,
             )));
-            let mean_abs = |v: &[f64]| v.iter().map(|x| x.abs()).sum::<f64>() / v.len() as f64;
-            assert!(on_time.iter().all(|l| l.abs() < 2.0), "{id}: {on_time:?}");
-            assert!(mean_abs(&on_time) < mean_abs(&fixed), "{id}: {fixed:?}");
+            let mean = |v: &[(f64, f64)], of: fn(&(f64, f64)) -> f64| {
+                v.iter().map(of).sum::<f64>() / v.len() as f64
+            };
+            let (abs_late_s, net_kwh) = (|c: &(f64, f64)| c.0.abs(), |c: &(f64, f64)| c.1);
+            assert!(on_time.iter().all(|c| c.0.abs() < 2.0), "{id}: {on_time:?}");
+            assert!(
+                mean(&on_time, abs_late_s) < mean(&fixed, abs_late_s),
+                "{id}: {fixed:?}"
+            );
+            assert!(
+                mean(&on_time, net_kwh) > mean(&fixed, net_kwh),
+                "{id}: on time {on_time:?}, fixed {fixed:?}"
+            );
         }
     }
 
