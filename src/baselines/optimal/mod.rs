@@ -844,20 +844,41 @@ impl Solver {
     /// Value function `V_k(v, last mode)` of `E_net + lambda T` to go (Bellman backward sweep),
     /// laid out `[k][slot][speed]`.
     fn backward(&self, rules: Rules, lambda: f64) -> Vec<f64> {
+        self.sweep(rules, lambda, false).0
+    }
+
+    /// [`Solver::backward`] and, laid out like it, the running time to go (s) of the greedy
+    /// policy on the grid: each state's best action's duration plus its successor's time to go
+    /// ([`INFEASIBLE`] where the value is).
+    fn backward_timed(&self, rules: Rules, lambda: f64) -> (Vec<f64>, Vec<f64>) {
+        self.sweep(rules, lambda, true)
+    }
+
+    /// The backward sweep of [`Solver::backward`], with the times to go if `timed` (else an
+    /// empty vector): one pass, so the times follow the values' own argmin.
+    fn sweep(&self, rules: Rules, lambda: f64, timed: bool) -> (Vec<f64>, Vec<f64>) {
         let n = self.env.n_steps() as usize;
         let nv = self.speeds_mps.len();
         let slots = rules.mode_slots();
         let layer = slots * nv;
         let mut values = vec![INFEASIBLE; n * layer];
+        let mut times = if timed {
+            vec![INFEASIBLE; n * layer]
+        } else {
+            Vec::new()
+        };
         // Last step: the exact stop, if the previous mode allows its mode.
-        let last = &mut values[(n - 1) * layer..];
+        let last = (n - 1) * layer;
         for (i, stop) in self.stops.iter().enumerate() {
             let Some(stop) = stop else { continue };
             let q = stop.cost + lambda * stop.dt_s;
             for prev in [Mode::Traction, Mode::Coasting, Mode::Braking] {
                 if rules.allows(prev, stop.mode) {
-                    let cell = &mut last[rules.slot(prev) * nv + i];
-                    *cell = cell.min(q);
+                    let cell = last + rules.slot(prev) * nv + i;
+                    values[cell] = values[cell].min(q);
+                    if timed {
+                        times[cell] = stop.dt_s;
+                    }
                 }
             }
         }
@@ -865,15 +886,29 @@ impl Solver {
             let (head, tail) = values.split_at_mut((k + 1) * layer);
             let next = &tail[..layer];
             let here = &mut head[k * layer..];
+            let (time_head, time_tail) =
+                times.split_at_mut(if timed { (k + 1) * layer } else { 0 });
             for i in 0..self.rows[k] {
                 let best = self.best_per_mode(rules, lambda, next, k, i);
                 for (slot, modes) in next_modes(rules).iter().enumerate() {
-                    here[slot * nv + i] =
-                        modes.iter().map(|&m| best[m].0).fold(INFEASIBLE, f64::min);
+                    let value = modes.iter().map(|&m| best[m].0).fold(INFEASIBLE, f64::min);
+                    here[slot * nv + i] = value;
+                    if timed && value < FEASIBLE_BELOW {
+                        let a = modes
+                            .iter()
+                            .map(|&m| best[m])
+                            .find(|&(q, _)| q == value)
+                            .expect("a feasible value is one mode's")
+                            .1;
+                        let entry = &self.row(k, i)[a];
+                        let next_times = &time_tail[rules.slot(self.action_modes[a]) * nv..];
+                        time_head[k * layer + slot * nv + i] =
+                            f64::from(entry.dt_s) + successor(next_times, entry);
+                    }
                 }
             }
         }
-        values
+        (values, times)
     }
 
     /// Step `k`'s row of grid speed `i` in the transition table.
@@ -909,49 +944,6 @@ impl Solver {
             }
         }
         best
-    }
-
-    /// The running time to go (s) of the greedy policy on the grid of `values` (the value
-    /// function of `lambda`, [`Solver::backward`]) from every state, laid out like `values`:
-    /// each state's best action's duration plus the time to go of its successor. Where the
-    /// value is infeasible it is [`INFEASIBLE`] too.
-    fn time_to_go(&self, rules: Rules, lambda: f64, values: &[f64]) -> Vec<f64> {
-        let n = self.env.n_steps() as usize;
-        let nv = self.speeds_mps.len();
-        let layer = rules.mode_slots() * nv;
-        let mut times = vec![INFEASIBLE; n * layer];
-        let last = &mut times[(n - 1) * layer..];
-        for (i, stop) in self.stops.iter().enumerate() {
-            let Some(stop) = stop else { continue };
-            for prev in [Mode::Traction, Mode::Coasting, Mode::Braking] {
-                if rules.allows(prev, stop.mode) {
-                    last[rules.slot(prev) * nv + i] = stop.dt_s;
-                }
-            }
-        }
-        for k in (0..n - 1).rev() {
-            let next_values = &values[(k + 1) * layer..(k + 2) * layer];
-            let (head, tail) = times.split_at_mut((k + 1) * layer);
-            let next_times = &tail[..layer];
-            let here = &mut head[k * layer..];
-            for i in 0..self.rows[k] {
-                let best = self.best_per_mode(rules, lambda, next_values, k, i);
-                for (slot, modes) in next_modes(rules).iter().enumerate() {
-                    let Some(&m) = modes
-                        .iter()
-                        .filter(|&&m| best[m].0 < FEASIBLE_BELOW)
-                        .min_by(|&&x, &&y| best[x].0.total_cmp(&best[y].0))
-                    else {
-                        continue;
-                    };
-                    let a = best[m].1;
-                    let entry = &self.row(k, i)[a];
-                    let to_go = &next_times[rules.slot(self.action_modes[a]) * nv..];
-                    here[slot * nv + i] = f64::from(entry.dt_s) + successor(to_go, entry);
-                }
-            }
-        }
-        times
     }
 
     /// Interpolated value of speed `v` in the layer of step `k` and `slot`.
@@ -1067,8 +1059,7 @@ impl Solver {
             .map(|factor| lambda_kwh_per_s * factor)
             .chain([MINIMUM_TIME_LAMBDA])
             .map(|lambda| {
-                let values = self.backward(rules, lambda);
-                let time_to_go_s = self.time_to_go(rules, lambda, &values);
+                let (values, time_to_go_s) = self.backward_timed(rules, lambda);
                 Rung {
                     lambda,
                     values,
