@@ -1,37 +1,100 @@
 //! `ssa-drl publish`: the slim copy of a results tree that gets committed rebuilds the same
-//! report tables as the full tree, holds no training rows of the steps and interventions tables,
-//! keeps saved models only of the chosen cells, is incremental, and never mixes results models.
+//! report tables as the full tree, holds the same values but for the training rows of the steps
+//! and interventions tables and the episodes' learning diagnostics, in a smaller layout, keeps
+//! saved models only of the chosen cells, is incremental (publishing again a cell of an older
+//! published format), and never mixes results models.
 
 mod pipeline_support;
 
 use std::fs;
 use std::path::Path;
 
-use arrow_array::types::Int32Type;
-use arrow_array::{Array, DictionaryArray, StringArray};
+use arrow_array::Array;
 use pipeline_support::*;
+use ssa_drl::pipeline::publish::{LEARNING_DIAGNOSTICS, PUBLISHED_FORMAT};
+use ssa_drl::results::strings;
 
-/// The `phase` of every row of a table.
-fn phases(path: &Path) -> Vec<String> {
-    read_batches(path)
+/// A table's columns by name, each as printable values (strings plain or dictionary-encoded
+/// alike, which the published layout does not keep apart; floats by their bits).
+fn table(path: &Path) -> Vec<(String, Vec<String>)> {
+    let batches = read_batches(path);
+    let schema = batches[0].schema();
+    let concat = arrow_select::concat::concat_batches(&schema, &batches).unwrap();
+    schema
+        .fields()
         .iter()
-        .flat_map(|b| {
-            let c = b.column_by_name("phase").expect("a phase column");
-            let dict = c
-                .as_any()
-                .downcast_ref::<DictionaryArray<Int32Type>>()
-                .expect("dictionary strings");
-            let values = dict
-                .values()
-                .as_any()
-                .downcast_ref::<StringArray>()
-                .unwrap();
-            (0..dict.len())
-                .map(|i| values.value(dict.keys().value(i) as usize).to_string())
-                .collect::<Vec<_>>()
+        .zip(concat.columns())
+        .map(|(field, column)| (field.name().clone(), values(column.as_ref())))
+        .collect()
+}
+
+fn values(column: &dyn Array) -> Vec<String> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float64Type, Int64Type, UInt32Type, UInt64Type};
+    use arrow_schema::DataType;
+    if let Some(s) = strings(column) {
+        return s;
+    }
+    let show = |v: &dyn std::fmt::Display| v.to_string();
+    match column.data_type() {
+        DataType::Float64 => column
+            .as_primitive::<Float64Type>()
+            .values()
+            .iter()
+            .map(|v| show(&v.to_bits()))
+            .collect(),
+        DataType::UInt32 => column
+            .as_primitive::<UInt32Type>()
+            .values()
+            .iter()
+            .map(|v| show(v))
+            .collect(),
+        DataType::UInt64 => column
+            .as_primitive::<UInt64Type>()
+            .values()
+            .iter()
+            .map(|v| show(v))
+            .collect(),
+        DataType::Int64 => column
+            .as_primitive::<Int64Type>()
+            .values()
+            .iter()
+            .map(|v| show(v))
+            .collect(),
+        DataType::Boolean => column
+            .as_boolean()
+            .iter()
+            .map(|v| format!("{v:?}"))
+            .collect(),
+        other => panic!("a column of type {other}"),
+    }
+}
+
+/// `full`'s table as its published copy should hold it: training rows out where `rows` says so,
+/// learning diagnostics out of the episodes.
+fn expected(full: Vec<(String, Vec<String>)>, name: &str) -> Vec<(String, Vec<String>)> {
+    let training_out = matches!(name, "steps.parquet" | "interventions.parquet");
+    let phase = &full.iter().find(|(c, _)| c == "phase").unwrap().1.clone();
+    full.into_iter()
+        .filter(|(c, _)| name != "episodes.parquet" || !LEARNING_DIAGNOSTICS.contains(&c.as_str()))
+        .map(|(c, v)| {
+            let kept = v
+                .into_iter()
+                .zip(phase)
+                .filter(|(_, p)| !training_out || *p != "training")
+                .map(|(v, _)| v)
+                .collect();
+            (c, kept)
         })
         .collect()
 }
+
+const TABLES: [&str; 4] = [
+    "episodes.parquet",
+    "timings.parquet",
+    "steps.parquet",
+    "interventions.parquet",
+];
 
 fn report(results: &Path, out: &Path) {
     let (tables, figures) = (out.join("tables"), out.join("figures"));
@@ -78,13 +141,9 @@ fn a_published_tree_is_slim_and_rebuilds_the_same_report() {
         .map(|p| p.parent().unwrap().to_path_buf())
         .collect();
     assert_eq!(cells.len(), 6);
+    let mut episodes_with_diagnostics = 0;
     for cell in &cells {
-        for name in [
-            "episodes.parquet",
-            "timings.parquet",
-            "_cell.toml",
-            "_SUCCESS",
-        ] {
+        for name in ["_cell.toml", "_SUCCESS"] {
             assert_eq!(
                 fs::read(full.join(cell).join(name)).unwrap(),
                 fs::read(slim.join(cell).join(name)).unwrap(),
@@ -92,20 +151,37 @@ fn a_published_tree_is_slim_and_rebuilds_the_same_report() {
                 cell.display()
             );
         }
-        for name in ["steps.parquet", "interventions.parquet"] {
-            let (before, after) = (
-                phases(&full.join(cell).join(name)),
-                phases(&slim.join(cell).join(name)),
+        for name in TABLES {
+            let (from, to) = (full.join(cell).join(name), slim.join(cell).join(name));
+            let before = table(&from);
+            if name == "episodes.parquet" && before.iter().any(|(c, _)| c == "critic_loss") {
+                episodes_with_diagnostics += 1;
+            }
+            assert_eq!(
+                table(&to),
+                expected(before, name),
+                "{} {name}",
+                cell.display()
             );
-            let kept: Vec<String> = before.into_iter().filter(|p| p != "training").collect();
-            assert_eq!(after, kept, "{} {name}", cell.display());
-            let meta = metadata(&slim.join(cell).join(name));
-            assert_eq!(meta["ssa_drl.published"], "training rows dropped");
-            assert!(
-                meta.contains_key("ssa_drl.results_model_version"),
+            let meta = metadata(&to);
+            assert_eq!(
+                meta["ssa_drl.published_format"], PUBLISHED_FORMAT,
                 "{meta:?}"
             );
+            assert!(meta.contains_key("ssa_drl.published"), "{meta:?}");
+            assert!(!meta.contains_key("ARROW:schema"), "{meta:?}");
+            assert_eq!(
+                meta["ssa_drl.results_model_version"],
+                metadata(&from)["ssa_drl.results_model_version"]
+            );
         }
+        // The timings keep every row and column: the published layout alone makes it smaller.
+        let bytes = |tree: &Path| {
+            fs::metadata(tree.join(cell).join("timings.parquet"))
+                .unwrap()
+                .len()
+        };
+        assert!(bytes(&slim) < bytes(&full), "{} timings", cell.display());
         let model = slim.join(cell).join("model.safetensors");
         let name = cell.to_string_lossy();
         let ssa_up_1 = name.contains("section=up-1") && name.contains("variant=ssa");
@@ -138,6 +214,28 @@ fn a_published_tree_is_slim_and_rebuilds_the_same_report() {
     assert!(
         again.contains("published 0 cells") && again.contains("6 unchanged"),
         "{again}"
+    );
+    assert!(
+        episodes_with_diagnostics > 0,
+        "the learned cells write diagnostics"
+    );
+
+    // A cell published in an older format (here: a table as the run wrote it) is published again.
+    let older = slim.join(&cells[0]).join("episodes.parquet");
+    fs::copy(full.join(&cells[0]).join("episodes.parquet"), &older).unwrap();
+    let again = stdout(&run_ok(&[
+        "publish",
+        full.to_str().unwrap(),
+        "--to",
+        slim.to_str().unwrap(),
+    ]));
+    assert!(
+        again.contains("published 1 cells") && again.contains("5 unchanged"),
+        "{again}"
+    );
+    assert_eq!(
+        metadata(&older)["ssa_drl.published_format"],
+        PUBLISHED_FORMAT
     );
 
     // A destination that holds another results model's cell is refused, naming that cell.

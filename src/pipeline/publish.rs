@@ -1,34 +1,77 @@
 //! Publishing a results tree: a slim copy of its finished cells that every table and figure of the
 //! report can still be rebuilt from, small enough to commit (`results/reference/`).
 //!
-//! What a published cell holds: `episodes.parquet` and `timings.parquet` as they are (training
-//! rows included: the reward and learning curves read them); `steps.parquet` and
+//! What a published cell holds: `episodes.parquet` without its learning-diagnostic columns
+//! ([`LEARNING_DIAGNOSTICS`]: no table or figure reads them; the reward and learning curves read
+//! the training rows, which stay); `timings.parquet` whole; `steps.parquet` and
 //! `interventions.parquet` without their training rows (the report reads execution steps only,
 //! and training interventions are most of a learned cell's bytes); its saved model only where
 //! asked (the source cells that transfer and robustness deploy); `_cell.toml`, then `_SUCCESS`
 //! last, so an interrupted publish leaves a cell that reads as unfinished, never a half one as
-//! finished. The Parquet files keep their schema and `ssa_drl.*` metadata, plus
-//! `ssa_drl.published = "training rows dropped"` where rows were dropped.
+//! finished. Every table is written in the [`Layout::Published`] layout and keeps its `ssa_drl.*`
+//! metadata, plus `ssa_drl.published` (what was left out) and `ssa_drl.published_format`.
 //!
-//! Publishing is incremental (a cell whose `_cell.toml` is already there byte for byte is skipped)
-//! and refuses to mix results models: a destination that holds cells of another
-//! [`RESULTS_MODEL_VERSION`] than the one being published is an error naming such a cell.
+//! Publishing is incremental (a cell whose `_cell.toml` is already there byte for byte, in this
+//! [`PUBLISHED_FORMAT`], is skipped; one of an older format is published again) and refuses to
+//! mix results models: a destination that holds cells of another [`RESULTS_MODEL_VERSION`] than
+//! the one being published is an error naming such a cell.
 
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use arrow_array::{Array, BooleanArray};
+use arrow_array::{Array, BooleanArray, RecordBatch};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::file::reader::{FileReader, SerializedFileReader};
 
 use super::cell::{partition, CellState, Status, RESULTS_MODEL_VERSION, STATE_FILE, SUCCESS_FILE};
 use super::error::PipelineError;
 use super::saved_model::MODEL_FILE;
-use crate::results::{strings, write_bytes_atomic, write_parquet_atomic};
+use crate::results::{strings, write_bytes_atomic, write_parquet_atomic_as, Layout};
 
-/// Tables copied whole.
-const WHOLE: [&str; 2] = ["episodes.parquet", "timings.parquet"];
-/// Tables published without their training rows.
-const WITHOUT_TRAINING: [&str; 2] = ["steps.parquet", "interventions.parquet"];
+/// The published layout's version, in every published table's `ssa_drl.published_format`: a
+/// cell published in another format (or before formats were recorded) is published again, so a
+/// change of what publishing keeps reaches every cell once. 2: [`Layout::Published`] and the
+/// episodes' learning diagnostics left out (1: working layout, only training rows left out).
+pub const PUBLISHED_FORMAT: &str = "2";
+
+/// Episode columns that diagnose learning (losses, the critic's value of the start, the return it
+/// estimates, the additional actor's and noise's extremes): in the full tree, not published.
+pub const LEARNING_DIAGNOSTICS: [&str; 8] = [
+    "critic_loss",
+    "actor_loss",
+    "value_loss",
+    "q_start",
+    "discounted_return",
+    "actor_error_max",
+    "imitation_error_max",
+    "noise_floor_max",
+];
+
+/// What a table's published copy leaves out.
+#[derive(Clone, Copy)]
+enum LeftOut {
+    Nothing,
+    TrainingRows,
+    Columns(&'static [&'static str]),
+}
+
+impl LeftOut {
+    fn describe(self) -> String {
+        match self {
+            LeftOut::Nothing => "nothing left out".into(),
+            LeftOut::TrainingRows => "training rows dropped".into(),
+            LeftOut::Columns(columns) => format!("columns dropped: {}", columns.join(", ")),
+        }
+    }
+}
+
+/// The tables of a cell and what each published copy leaves out.
+const TABLES: [(&str, LeftOut); 4] = [
+    ("episodes.parquet", LeftOut::Columns(&LEARNING_DIAGNOSTICS)),
+    ("timings.parquet", LeftOut::Nothing),
+    ("steps.parquet", LeftOut::TrainingRows),
+    ("interventions.parquet", LeftOut::TrainingRows),
+];
 /// Files of a results root that describe the whole tree.
 const ROOT_FILES: [&str; 1] = ["_reproduce.toml"];
 
@@ -100,6 +143,7 @@ pub fn publish(
         let target = to.join(&rel);
         if same_file(&dir.join(STATE_FILE), &target.join(STATE_FILE))
             && target.join(SUCCESS_FILE).is_file()
+            && in_this_format(&target)
         {
             out.unchanged += 1;
             continue;
@@ -125,14 +169,11 @@ fn publish_cell(
     // A changed cell: its old success marker goes first, so it never vouches for new files.
     remove_if_present(&target.join(SUCCESS_FILE))?;
     let mut bytes = 0;
-    for name in WHOLE {
+    for (name, left_out) in TABLES {
         if dir.join(name).is_file() {
-            bytes += copy(&dir.join(name), &target.join(name))?;
-        }
-    }
-    for name in WITHOUT_TRAINING {
-        if dir.join(name).is_file() {
-            bytes += without_training_rows(&dir.join(name), &target.join(name))?;
+            bytes += slim_copy(&dir.join(name), &target.join(name), left_out)?;
+        } else {
+            remove_if_present(&target.join(name))?;
         }
     }
     if keep_model && dir.join(MODEL_FILE).is_file() {
@@ -146,9 +187,9 @@ fn publish_cell(
     Ok(bytes)
 }
 
-/// Copies the rows of `from` whose `phase` is not `training` into `to`, keeping the schema and
+/// Writes the published copy of table `from` to `to`, without what `left_out` names, keeping
 /// the file's metadata; returns the bytes written.
-fn without_training_rows(from: &Path, to: &Path) -> Result<u64, PipelineError> {
+fn slim_copy(from: &Path, to: &Path, left_out: LeftOut) -> Result<u64, PipelineError> {
     let bad = |problem: String| PipelineError::Run(format!("{}: {problem}", from.display()));
     let file = fs::File::open(from).map_err(|e| bad(format!("cannot open: {e}")))?;
     let builder = ParquetRecordBatchReaderBuilder::try_new(file)
@@ -159,11 +200,12 @@ fn without_training_rows(from: &Path, to: &Path) -> Result<u64, PipelineError> {
         .key_value_metadata()
         .into_iter()
         .flatten()
-        // The writer stores the Arrow schema itself.
-        .filter(|kv| kv.key != "ARROW:schema")
+        // The working layout's Arrow schema, and what an earlier publish added.
+        .filter(|kv| !matches!(kv.key.as_str(), "ARROW:schema" | PUBLISHED_KEY | FORMAT_KEY))
         .map(|kv| (kv.key.clone(), kv.value.clone().unwrap_or_default()))
         .collect();
-    metadata.push(("ssa_drl.published".into(), "training rows dropped".into()));
+    metadata.push((PUBLISHED_KEY.into(), left_out.describe()));
+    metadata.push((FORMAT_KEY.into(), PUBLISHED_FORMAT.into()));
     let schema = builder.schema().clone();
     let reader = builder
         .build()
@@ -171,20 +213,60 @@ fn without_training_rows(from: &Path, to: &Path) -> Result<u64, PipelineError> {
     let mut kept = Vec::new();
     for batch in reader {
         let batch = batch.map_err(|e| bad(format!("unreadable: {e}")))?;
-        let phase = batch
-            .column_by_name("phase")
-            .ok_or_else(|| bad("no column `phase`".into()))?;
-        let mask = not_training(phase.as_ref())
-            .ok_or_else(|| bad("`phase` is not a string column".into()))?;
-        kept.push(
-            arrow_select::filter::filter_record_batch(&batch, &mask)
-                .map_err(|e| bad(format!("filtering: {e}")))?,
-        );
+        kept.push(leave_out(batch, left_out).map_err(bad)?);
     }
-    let batch = arrow_select::concat::concat_batches(&schema, &kept)
-        .map_err(|e| bad(format!("concatenating: {e}")))?;
-    write_parquet_atomic(to, &batch, &metadata)?;
+    let batch = match kept.first() {
+        Some(first) => arrow_select::concat::concat_batches(&first.schema(), &kept)
+            .map_err(|e| bad(format!("concatenating: {e}")))?,
+        None => leave_out(RecordBatch::new_empty(schema), left_out).map_err(bad)?,
+    };
+    write_parquet_atomic_as(to, &batch, &metadata, Layout::Published)?;
     Ok(fs::metadata(to).map(|m| m.len()).unwrap_or(0))
+}
+
+const PUBLISHED_KEY: &str = "ssa_drl.published";
+const FORMAT_KEY: &str = "ssa_drl.published_format";
+
+/// `batch` without the rows or columns `left_out` names (a column it names may be absent: files
+/// of older schemas lack some).
+fn leave_out(batch: RecordBatch, left_out: LeftOut) -> Result<RecordBatch, String> {
+    match left_out {
+        LeftOut::Nothing => Ok(batch),
+        LeftOut::TrainingRows => {
+            let phase = batch.column_by_name("phase").ok_or("no column `phase`")?;
+            let mask = not_training(phase.as_ref()).ok_or("`phase` is not a string column")?;
+            arrow_select::filter::filter_record_batch(&batch, &mask)
+                .map_err(|e| format!("filtering: {e}"))
+        }
+        LeftOut::Columns(columns) => {
+            let schema = batch.schema();
+            let keep: Vec<usize> = (0..schema.fields().len())
+                .filter(|&i| !columns.contains(&schema.field(i).name().as_str()))
+                .collect();
+            batch
+                .project(&keep)
+                .map_err(|e| format!("dropping columns: {e}"))
+        }
+    }
+}
+
+/// Whether every table of the published cell `target` is in this [`PUBLISHED_FORMAT`].
+fn in_this_format(target: &Path) -> bool {
+    TABLES
+        .iter()
+        .map(|(name, _)| target.join(name))
+        .filter(|path| path.is_file())
+        .all(|path| published_format(&path).as_deref() == Some(PUBLISHED_FORMAT))
+}
+
+/// A published table's `ssa_drl.published_format` (None: unreadable, or published before formats).
+fn published_format(path: &Path) -> Option<String> {
+    let reader = SerializedFileReader::new(fs::File::open(path).ok()?).ok()?;
+    let metadata = reader.metadata().file_metadata().key_value_metadata()?;
+    metadata
+        .iter()
+        .find(|kv| kv.key == FORMAT_KEY)
+        .and_then(|kv| kv.value.clone())
 }
 
 /// `phase != "training"` per row of a plain or dictionary-encoded string column.

@@ -1,7 +1,8 @@
 //! Writing result tables as Parquet (arrow + parquet crates): zstd, dictionary-encoded strings,
 //! an explicit schema, key-value provenance metadata, and atomic replacement (temp file in the
 //! same directory, fsync, rename, fsync of the directory) so a crash never leaves a truncated
-//! file. Only this module writes result files.
+//! file. Two [`Layout`]s: a run's own tables, and the smaller published copies. Only this module
+//! writes result files.
 
 pub mod trajectory;
 
@@ -15,11 +16,13 @@ use arrow_array::{
     Array, ArrayRef, BooleanArray, DictionaryArray, Float64Array, RecordBatch, StringArray,
     UInt32Array, UInt64Array,
 };
-use arrow_schema::{Field, Schema};
+use arrow_schema::{DataType, Field, Schema};
+use parquet::arrow::arrow_writer::ArrowWriterOptions;
 use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::metadata::KeyValue;
-use parquet::file::properties::WriterProperties;
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::schema::types::ColumnPath;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ResultsError {
@@ -131,13 +134,35 @@ pub fn strings(column: &dyn Array) -> Option<Vec<String>> {
     )
 }
 
+/// How a table's file is laid out; either way a reader gets the same columns and values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// A run's own tables: column statistics and page indexes (for query engines that skip row
+    /// groups) and the embedded Arrow schema (readers get dictionary strings back as such).
+    Working,
+    /// Published copies (`pipeline::publish`), committed for visitors: no statistics, page
+    /// indexes or Arrow schema (in a cell's small files these footers were about a third of the
+    /// bytes; strings read back as plain strings), floats byte-stream-split before zstd.
+    Published,
+}
+
 /// Writes `batch` to `path` atomically, with `metadata` as the file's key-value metadata.
 pub fn write_parquet_atomic(
     path: &Path,
     batch: &RecordBatch,
     metadata: &[(String, String)],
 ) -> Result<(), ResultsError> {
-    write_atomic(path, |tmp| write_to(tmp, batch, metadata))
+    write_parquet_atomic_as(path, batch, metadata, Layout::Working)
+}
+
+/// [`write_parquet_atomic`] in the given [`Layout`].
+pub fn write_parquet_atomic_as(
+    path: &Path,
+    batch: &RecordBatch,
+    metadata: &[(String, String)],
+    layout: Layout,
+) -> Result<(), ResultsError> {
+    write_atomic(path, |tmp| write_to(tmp, batch, metadata, layout))
 }
 
 /// Writes `text` to `path` atomically (state files next to result tables).
@@ -233,6 +258,7 @@ fn write_to(
     tmp: &Path,
     batch: &RecordBatch,
     metadata: &[(String, String)],
+    layout: Layout,
 ) -> Result<(), ResultsError> {
     let parquet_err = |source| ResultsError::Parquet {
         file: tmp.to_path_buf(),
@@ -243,7 +269,7 @@ fn write_to(
         action: "creating a temporary file",
         source,
     })?;
-    let props = WriterProperties::builder()
+    let mut props = WriterProperties::builder()
         .set_compression(Compression::ZSTD(
             ZstdLevel::try_new(3).expect("3 is a valid zstd level"),
         ))
@@ -253,10 +279,27 @@ fn write_to(
                 .iter()
                 .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
                 .collect(),
-        ))
-        .build();
+        ));
+    if layout == Layout::Published {
+        props = props
+            .set_statistics_enabled(EnabledStatistics::None)
+            .set_offset_index_disabled(true);
+        // Measurements rarely repeat: a dictionary does not pay, splitting the bytes of each
+        // value into streams (exponents together) lets zstd find the regularity.
+        for field in batch.schema().fields() {
+            if matches!(field.data_type(), DataType::Float64 | DataType::Float32) {
+                let column = ColumnPath::from(field.name().as_str());
+                props = props
+                    .set_column_dictionary_enabled(column.clone(), false)
+                    .set_column_encoding(column, Encoding::BYTE_STREAM_SPLIT);
+            }
+        }
+    }
+    let options = ArrowWriterOptions::new()
+        .with_properties(props.build())
+        .with_skip_arrow_metadata(layout == Layout::Published);
     let mut writer =
-        ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(parquet_err)?;
+        ArrowWriter::try_new_with_options(file, batch.schema(), options).map_err(parquet_err)?;
     writer.write(batch).map_err(parquet_err)?;
     let file = writer.into_inner().map_err(parquet_err)?;
     file.sync_all().map_err(|source| ResultsError::Io {
