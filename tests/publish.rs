@@ -10,6 +10,7 @@ use std::fs;
 use std::path::Path;
 
 use arrow_array::Array;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use pipeline_support::*;
 use ssa_drl::pipeline::publish::{LEARNING_DIAGNOSTICS, PUBLISHED_FORMAT};
 use ssa_drl::results::strings;
@@ -18,7 +19,12 @@ use ssa_drl::results::strings;
 /// alike, which the published layout does not keep apart; floats by their bits).
 fn table(path: &Path) -> Vec<(String, Vec<String>)> {
     let batches = read_batches(path);
-    let schema = batches[0].schema();
+    // A table may have no rows (e.g. a controller's interventions): its schema from the file.
+    let file = fs::File::open(path).unwrap();
+    let schema = ParquetRecordBatchReaderBuilder::try_new(file)
+        .unwrap()
+        .schema()
+        .clone();
     let concat = arrow_select::concat::concat_batches(&schema, &batches).unwrap();
     schema
         .fields()
@@ -35,32 +41,16 @@ fn values(column: &dyn Array) -> Vec<String> {
     if let Some(s) = strings(column) {
         return s;
     }
-    let show = |v: &dyn std::fmt::Display| v.to_string();
     match column.data_type() {
         DataType::Float64 => column
             .as_primitive::<Float64Type>()
             .values()
             .iter()
-            .map(|v| show(&v.to_bits()))
+            .map(|v| v.to_bits().to_string())
             .collect(),
-        DataType::UInt32 => column
-            .as_primitive::<UInt32Type>()
-            .values()
-            .iter()
-            .map(|v| show(v))
-            .collect(),
-        DataType::UInt64 => column
-            .as_primitive::<UInt64Type>()
-            .values()
-            .iter()
-            .map(|v| show(v))
-            .collect(),
-        DataType::Int64 => column
-            .as_primitive::<Int64Type>()
-            .values()
-            .iter()
-            .map(|v| show(v))
-            .collect(),
+        DataType::UInt32 => integers::<UInt32Type>(column),
+        DataType::UInt64 => integers::<UInt64Type>(column),
+        DataType::Int64 => integers::<Int64Type>(column),
         DataType::Boolean => column
             .as_boolean()
             .iter()
@@ -68,6 +58,15 @@ fn values(column: &dyn Array) -> Vec<String> {
             .collect(),
         other => panic!("a column of type {other}"),
     }
+}
+
+fn integers<T: arrow_array::ArrowPrimitiveType>(column: &dyn Array) -> Vec<String>
+where
+    T::Native: std::fmt::Display,
+{
+    use arrow_array::cast::AsArray;
+    let values = column.as_primitive::<T>().values();
+    values.iter().map(|v| v.to_string()).collect()
 }
 
 /// `full`'s table as its published copy should hold it: training rows out where `rows` says so,
@@ -205,12 +204,13 @@ fn a_published_tree_is_slim_and_rebuilds_the_same_report() {
     }
 
     // Again: nothing to write.
-    let again = stdout(&run_ok(&[
+    let publish_again = [
         "publish",
         full.to_str().unwrap(),
         "--to",
         slim.to_str().unwrap(),
-    ]));
+    ];
+    let again = stdout(&run_ok(&publish_again));
     assert!(
         again.contains("published 0 cells") && again.contains("6 unchanged"),
         "{again}"
@@ -223,12 +223,7 @@ fn a_published_tree_is_slim_and_rebuilds_the_same_report() {
     // A cell published in an older format (here: a table as the run wrote it) is published again.
     let older = slim.join(&cells[0]).join("episodes.parquet");
     fs::copy(full.join(&cells[0]).join("episodes.parquet"), &older).unwrap();
-    let again = stdout(&run_ok(&[
-        "publish",
-        full.to_str().unwrap(),
-        "--to",
-        slim.to_str().unwrap(),
-    ]));
+    let again = stdout(&run_ok(&publish_again));
     assert!(
         again.contains("published 1 cells") && again.contains("5 unchanged"),
         "{again}"
@@ -254,15 +249,7 @@ fn a_published_tree_is_slim_and_rebuilds_the_same_report() {
         .join("\n");
     assert_ne!(older, text, "the state file has a results_model line");
     fs::write(&state, older).unwrap();
-    let refused = ssa_drl()
-        .args([
-            "publish",
-            full.to_str().unwrap(),
-            "--to",
-            slim.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let refused = ssa_drl().args(publish_again).output().unwrap();
     assert!(!refused.status.success());
     let err = String::from_utf8_lossy(&refused.stderr);
     assert!(
