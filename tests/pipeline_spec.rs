@@ -614,14 +614,14 @@ fn every_hyperparameter_section_rejects_bad_values_by_key() {
             "needs ssa.demonstration = \"optimal\"",
         ),
         (
-            "[ssa]\ndemonstration = \"optimal\"\ndemonstration_copies = 5\ndemonstration_expert = \"on-time\"",
+            "[ssa]\ndemonstration = \"optimal\"\ndemonstration_copies = 5\ndemonstration_expert = \"on-time-interpolated\"",
             "ssa.demonstration_expert",
             "needs ssa.demonstration_noise > 0",
         ),
         (
             "[ssa]\ndemonstration_expert = \"punctual\"",
             "ssa.demonstration_expert",
-            "unknown variant `punctual`, expected `feedback` or `on-time`",
+            "unknown variant `punctual`, expected one of `feedback`, `on-time`, `on-time-interpolated`",
         ),
         (
             "[shield]\naction_levels = 1",

@@ -204,7 +204,8 @@ pub struct SsaSettings {
     /// With `demonstration_noise`: the DP policy that drives and labels the DART copies
     /// (`feedback`, the default: one price of time, the schedule's, from every state; `on-time`:
     /// the price that keeps each state's clock to the schedule, so a label behind the clock wins
-    /// the time back). Written into the canonical TOML only when not the default.
+    /// the time back; `on-time-interpolated`: that price interpolated between the ladder's
+    /// rungs). Written into the canonical TOML only when not the default.
     #[serde(skip_serializing_if = "DemonstrationExpert::is_default")]
     pub demonstration_expert: DemonstrationExpert,
 }
@@ -237,8 +238,13 @@ pub enum DemonstrationExpert {
     /// the clock is driven as if it were on time.
     #[default]
     Feedback,
-    /// [`crate::baselines::optimal::OnTimeFeedback`] to the schedule's arrival.
+    /// [`crate::baselines::optimal::OnTimeFeedback`] to the schedule's arrival, each state at
+    /// the cheapest rung of its ladder that wins the delay back.
     OnTime,
+    /// The same between that rung and the next cheaper one, interpolated so the delay is won
+    /// back over the rest of the section and not at once
+    /// ([`crate::baselines::optimal::OnTimePrice::Interpolated`]).
+    OnTimeInterpolated,
 }
 
 impl DemonstrationExpert {

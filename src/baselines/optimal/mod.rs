@@ -997,6 +997,18 @@ impl Solver {
         values: &[f64],
         state: &EnvState,
     ) -> Result<crate::sim::env::Step, OptimalError> {
+        self.blended_greedy_step(rules, &[(1.0, lambda, values)], state)
+    }
+
+    /// [`Self::greedy_step`] on a blend of priced value functions, `(weight, lambda, values)`
+    /// with weights summing to 1: each candidate step is priced by the weighted sum of its
+    /// price of time and value to go (an interpolated price of time).
+    fn blended_greedy_step(
+        &self,
+        rules: Rules,
+        blend: &[(f64, f64, &[f64])],
+        state: &EnvState,
+    ) -> Result<crate::sim::env::Step, OptimalError> {
         let k = state.step;
         let stuck = || OptimalError::Replay {
             section: self.env.section_id().to_string(),
@@ -1019,15 +1031,21 @@ impl Solver {
             if step.overspeed {
                 continue;
             }
-            let to_go = self.value_at(
-                values,
-                slots,
-                k as usize + 1,
-                rules.slot(mode),
-                step.next.vel_mps,
-            );
+            let priced_to_go: f64 = blend
+                .iter()
+                .map(|&(weight, lambda, values)| {
+                    let to_go = self.value_at(
+                        values,
+                        slots,
+                        k as usize + 1,
+                        rules.slot(mode),
+                        step.next.vel_mps,
+                    );
+                    weight * (lambda * step.dt_s + to_go)
+                })
+                .sum();
             // The step's cost in the objective's own units, as the value function has it.
-            let q = self.objective.step_cost(&step) + lambda * step.dt_s + to_go;
+            let q = self.objective.step_cost(&step) + priced_to_go;
             if q < FEASIBLE_BELOW && best.is_none_or(|(b, _)| q < b) {
                 best = Some((q, step));
             }
@@ -1048,12 +1066,13 @@ impl Solver {
 
     /// The DP as a feedback controller that keeps to arriving at `arrival_s` (s on the clock):
     /// [`OnTimeFeedback`] on a ladder of prices of time around `lambda_kwh_per_s` (e.g. the
-    /// solution's for that arrival).
+    /// solution's for that arrival), each state priced by `price`.
     pub fn on_time_feedback(
         &self,
         rules: Rules,
         lambda_kwh_per_s: f64,
         arrival_s: f64,
+        price: OnTimePrice,
     ) -> OnTimeFeedback<'_> {
         let rungs = on_time_ladder()
             .map(|factor| lambda_kwh_per_s * factor)
@@ -1071,6 +1090,7 @@ impl Solver {
             solver: self,
             rules,
             arrival_s,
+            price,
             rungs,
         }
     }
@@ -1139,15 +1159,28 @@ struct Rung {
     time_to_go_s: Vec<f64>,
 }
 
-/// The DP's policy that keeps to an arrival time from any state: the policy of the cheapest
-/// price of time on a ladder whose running time to go (on the DP's grid) fits in the time left
-/// to the arrival; the fastest where none does. A train behind its clock buys time back with
-/// energy, one ahead of it spends the slack on saving energy, where [`Feedback`] of one price
-/// drives every state as if it were on time.
+/// How [`OnTimeFeedback`] prices a state's time left.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OnTimePrice {
+    /// The cheapest rung whose time to go fits: a delay is bought back at the next rung's
+    /// price, so the train overshoots to the rung's time to go and arrives early.
+    Rung,
+    /// Between that rung and the next cheaper one, interpolated (value functions and prices
+    /// alike) so the time to go equals the time left: the delay spread over the rest of the
+    /// section at the price that just wins it back.
+    Interpolated,
+}
+
+/// The DP's policy that keeps to an arrival time from any state: the policy of the price of
+/// time on a ladder whose running time to go (on the DP's grid) fits in the time left to the
+/// arrival ([`OnTimePrice`]); the fastest where none does. A train behind its clock buys time
+/// back with energy, one ahead of it spends the slack on saving energy, where [`Feedback`] of
+/// one price drives every state as if it were on time.
 pub struct OnTimeFeedback<'a> {
     solver: &'a Solver,
     rules: Rules,
     arrival_s: f64,
+    price: OnTimePrice,
     /// Ascending in the price of time (so descending in the time to go).
     rungs: Vec<Rung>,
 }
@@ -1155,29 +1188,52 @@ pub struct OnTimeFeedback<'a> {
 impl OnTimeFeedback<'_> {
     /// The action from `state`; an error where no action keeps the run on the DP's grid.
     pub fn action(&self, state: &EnvState) -> Result<f64, OptimalError> {
-        let rung = self.rung(state);
-        let step = self
-            .solver
-            .greedy_step(self.rules, rung.lambda, &rung.values, state)?;
+        let blend: Vec<(f64, f64, &[f64])> = self
+            .weights(state)
+            .into_iter()
+            .map(|(weight, r)| (weight, r.lambda, r.values.as_slice()))
+            .collect();
+        let step = self.solver.blended_greedy_step(self.rules, &blend, state)?;
         Ok(step.action)
     }
 
-    /// The cheapest rung whose time to go from `state` fits in the time left; else the last.
-    fn rung(&self, state: &EnvState) -> &Rung {
+    /// The rungs that price `state`, with their weights: the cheapest rung whose time to go
+    /// fits in the time left (else the last), and with [`OnTimePrice::Interpolated`] the next
+    /// cheaper one, weighted so the interpolated time to go is the time left.
+    fn weights(&self, state: &EnvState) -> Vec<(f64, &Rung)> {
         let left_s = self.arrival_s - state.time_s;
-        let (solver, rules) = (self.solver, self.rules);
-        let fits = |r: &&Rung| {
-            let to_go_s = solver.value_at(
+        let to_go_s = |r: &Rung| {
+            self.solver.value_at(
                 &r.time_to_go_s,
-                rules.mode_slots(),
+                self.rules.mode_slots(),
                 state.step as usize,
-                rules.slot(state.mode),
+                self.rules.slot(state.mode),
                 state.vel_mps,
-            );
-            to_go_s <= left_s
+            )
         };
-        let last = self.rungs.last().expect("the ladder is never empty");
-        self.rungs.iter().find(fits).unwrap_or(last)
+        let last = self.rungs.len() - 1;
+        let k = (0..self.rungs.len())
+            .find(|&k| to_go_s(&self.rungs[k]) <= left_s)
+            .unwrap_or(last);
+        let fitting = &self.rungs[k];
+        if self.price == OnTimePrice::Rung || k == 0 || to_go_s(fitting) > left_s {
+            return vec![(1.0, fitting)];
+        }
+        let cheaper = &self.rungs[k - 1];
+        let (slow_s, fast_s) = (to_go_s(cheaper), to_go_s(fitting));
+        if slow_s >= FEASIBLE_BELOW {
+            return vec![(1.0, fitting)];
+        }
+        // slow_s > left_s >= fast_s, so the weight lies in (0, 1]; a weight too small to keep
+        // an infeasible value infeasible (see FEASIBLE_BELOW) drops its rung.
+        let weight = ((slow_s - left_s) / (slow_s - fast_s)).clamp(0.0, 1.0);
+        if weight > 1.0 - 1e-9 {
+            return vec![(1.0, fitting)];
+        }
+        if weight < 1e-9 {
+            return vec![(1.0, cheaper)];
+        }
+        vec![(weight, fitting), (1.0 - weight, cheaper)]
     }
 }
 
@@ -1265,8 +1321,9 @@ pub(super) mod tests {
     /// starts behind its clock by half the section's slack (schedule minus minimum running
     /// time) it arrives within 1 s of the arrival, where the fixed price arrives the whole delay
     /// late; on one as far ahead of its clock it spends the lead on energy, within 1 s of the
-    /// arrival too. Never an overspeed; on an uphill and a downhill section (measured: 0.1-0.5 s
-    /// early in every case, delays 4.7 s and 9.7 s).
+    /// arrival too. Never an overspeed; on an uphill and a downhill section, at either price
+    /// (measured: the ladder's rung 0.1-0.5 s early in every case, the interpolated price
+    /// 0.08-0.11 s early at 0-1.0 % less energy; delays 4.7 s and 9.7 s).
     #[test]
     fn the_on_time_feedback_wins_back_a_late_start() {
         let config = OptimalConfig::default();
@@ -1276,7 +1333,6 @@ pub(super) mod tests {
             let fastest = solver.solve(config.rules, TimeLimit::MinimumTime).unwrap();
             let (arrival_s, lambda) = (solution.running_time_s(), solution.lambda_kwh_per_s);
             let fixed = solver.feedback(config.rules, lambda);
-            let on_time = solver.on_time_feedback(config.rules, lambda, arrival_s);
             let delay_s = (arrival_s - fastest.running_time_s()) / 2.0;
             let drive = |clock_s: f64, policy: &dyn Fn(&EnvState) -> f64| {
                 let mut state = EnvState {
@@ -1293,29 +1349,40 @@ pub(super) mod tests {
                 (state.time_s - arrival_s, energy_kwh)
             };
             let fixed_policy = |s: &EnvState| fixed.action(s).unwrap();
-            let on_time_policy = |s: &EnvState| on_time.action(s).unwrap();
-            let (on_time_late_s, on_time_kwh) = drive(0.0, &on_time_policy);
-            let optimum_kwh = solution.energy_net_kwh();
-            assert!(on_time_late_s.abs() < 1.0, "{id}: {on_time_late_s} s late");
-            assert!(
-                on_time_kwh < optimum_kwh * 1.015,
-                "{id}: {on_time_kwh} kWh against {optimum_kwh}"
-            );
             let (fixed_late_s, _) = drive(delay_s, &fixed_policy);
-            let (won_back_late_s, _) = drive(delay_s, &on_time_policy);
             assert!(fixed_late_s > delay_s - 1.0, "{id}: {fixed_late_s} s");
-            assert!(
-                won_back_late_s.abs() < 1.0,
-                "{id}: {won_back_late_s} s late after a {delay_s} s delay"
-            );
             let (fixed_early_late_s, fixed_early_kwh) = drive(-delay_s, &fixed_policy);
-            let (lead_late_s, lead_kwh) = drive(-delay_s, &on_time_policy);
             assert!(
                 fixed_early_late_s < 1.0 - delay_s,
                 "{id}: {fixed_early_late_s} s"
             );
-            assert!(lead_late_s.abs() < 1.0, "{id}: {lead_late_s} s late");
-            assert!(lead_kwh < fixed_early_kwh, "{id}: {lead_kwh} kWh");
+            let optimum_kwh = solution.energy_net_kwh();
+            for price in [OnTimePrice::Rung, OnTimePrice::Interpolated] {
+                let on_time = solver.on_time_feedback(config.rules, lambda, arrival_s, price);
+                let on_time_policy = |s: &EnvState| on_time.action(s).unwrap();
+                let (on_time_late_s, on_time_kwh) = drive(0.0, &on_time_policy);
+                assert!(
+                    on_time_late_s.abs() < 1.0,
+                    "{id} {price:?}: {on_time_late_s} s"
+                );
+                assert!(
+                    on_time_kwh < optimum_kwh * 1.015,
+                    "{id} {price:?}: {on_time_kwh} kWh against {optimum_kwh}"
+                );
+                let (won_back_late_s, won_back_kwh) = drive(delay_s, &on_time_policy);
+                assert!(
+                    won_back_late_s.abs() < 1.0,
+                    "{id} {price:?}: {won_back_late_s} s late after a {delay_s} s delay"
+                );
+                let (lead_late_s, lead_kwh) = drive(-delay_s, &on_time_policy);
+                assert!(lead_late_s.abs() < 1.0, "{id} {price:?}: {lead_late_s} s");
+                assert!(lead_kwh < fixed_early_kwh, "{id} {price:?}: {lead_kwh} kWh");
+                eprintln!(
+                    "{id} {price:?}: on time {on_time_late_s:+.2} s {on_time_kwh:.2} kWh \
+                     (optimum {optimum_kwh:.2}); {delay_s:.1} s behind {won_back_late_s:+.2} s \
+                     {won_back_kwh:.2} kWh; ahead {lead_late_s:+.2} s {lead_kwh:.2} kWh"
+                );
+            }
         }
     }
 

@@ -25,7 +25,7 @@ use super::{
 use crate::agents::noise::standard_normal;
 use crate::agents::Agent;
 use crate::baselines::optimal::{
-    Feedback, OnTimeFeedback, OptimalConfig, OptimalError, Solver, TimeLimit,
+    Feedback, OnTimeFeedback, OnTimePrice, OptimalConfig, OptimalError, Solver, TimeLimit,
 };
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Activation, Mlp, MlpSpec};
@@ -127,9 +127,18 @@ fn demonstration(
                 DemonstrationExpert::Feedback => {
                     Expert::Feedback(solver.feedback(config.rules, lambda))
                 }
-                DemonstrationExpert::OnTime => {
-                    Expert::OnTime(solver.on_time_feedback(config.rules, lambda, arrival_s))
-                }
+                DemonstrationExpert::OnTime => Expert::OnTime(solver.on_time_feedback(
+                    config.rules,
+                    lambda,
+                    arrival_s,
+                    OnTimePrice::Rung,
+                )),
+                DemonstrationExpert::OnTimeInterpolated => Expert::OnTime(solver.on_time_feedback(
+                    config.rules,
+                    lambda,
+                    arrival_s,
+                    OnTimePrice::Interpolated,
+                )),
             };
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(DEMONSTRATION_STREAM);
@@ -602,7 +611,10 @@ mod tests {
     /// its copies buy the time back with energy, more than the fixed price's copies spend, on the
     /// tenth screen's sections (ten seeds each; measured: down-2 fixed +2.7 to +10.3 s late at
     /// 25.1 kWh net, on-time -1.4 to +0.2 s at 28.1; down-7 -4.8 against -3.1 kWh, the
-    /// profile -5.8; the screen's clones inherit it).
+    /// profile -5.8; the screen's clones inherit it). `on-time-interpolated` spends less than
+    /// `on-time` on each section and arrives within 2 s too, but keeps most of its premium over
+    /// the fixed price (measured, means of ten: down-2 -0.12 s at 27.5 kWh, down-7 -0.27 s at
+    /// -3.6): that premium is the price of the lost time itself, not the ladder's overshoot.
     #[test]
     fn on_time_dart_copies_keep_to_the_schedule_at_a_price() {
         let line = Line::shipped();
@@ -632,11 +644,16 @@ mod tests {
                     .collect()
             };
             let fixed = copies(&Expert::Feedback(solver.feedback(config.rules, lambda)));
-            let on_time = copies(&Expert::OnTime(solver.on_time_feedback(
-                config.rules,
-                lambda,
-                arrival_s,
-            )));
+            let on_time_at = |price| {
+                copies(&Expert::OnTime(solver.on_time_feedback(
+                    config.rules,
+                    lambda,
+                    arrival_s,
+                    price,
+                )))
+            };
+            let on_time = on_time_at(OnTimePrice::Rung);
+            let interpolated = on_time_at(OnTimePrice::Interpolated);
             let mean = |v: &[(f64, f64)], of: fn(&(f64, f64)) -> f64| {
                 v.iter().map(of).sum::<f64>() / v.len() as f64
             };
@@ -649,6 +666,26 @@ mod tests {
             assert!(
                 mean(&on_time, net_kwh) > mean(&fixed, net_kwh),
                 "{id}: on time {on_time:?}, fixed {fixed:?}"
+            );
+            // The interpolated price wins the same time back for less: the ladder's rung
+            // overshoots to its own time to go.
+            assert!(
+                interpolated.iter().all(|c| c.0.abs() < 2.0),
+                "{id}: {interpolated:?}"
+            );
+            assert!(
+                mean(&interpolated, net_kwh) < mean(&on_time, net_kwh),
+                "{id}: interpolated {interpolated:?}, on time {on_time:?}"
+            );
+            eprintln!(
+                "{id}: late (s) / net (kWh), mean of 10: fixed {:+.2} / {:.2}, on-time {:+.2} / \
+                 {:.2}, interpolated {:+.2} / {:.2}",
+                mean(&fixed, |c| c.0),
+                mean(&fixed, net_kwh),
+                mean(&on_time, |c| c.0),
+                mean(&on_time, net_kwh),
+                mean(&interpolated, |c| c.0),
+                mean(&interpolated, net_kwh),
             );
         }
     }
