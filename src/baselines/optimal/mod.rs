@@ -1031,21 +1031,21 @@ impl Solver {
             if step.overspeed {
                 continue;
             }
-            let priced_to_go: f64 = blend
+            let lambda: f64 = blend
                 .iter()
-                .map(|&(weight, lambda, values)| {
-                    let to_go = self.value_at(
-                        values,
-                        slots,
-                        k as usize + 1,
-                        rules.slot(mode),
-                        step.next.vel_mps,
-                    );
-                    weight * (lambda * step.dt_s + to_go)
+                .map(|&(weight, lambda, _)| weight * lambda)
+                .sum();
+            let to_go: f64 = blend
+                .iter()
+                .map(|&(weight, _, values)| {
+                    let next_slot = rules.slot(mode);
+                    weight
+                        * self.value_at(values, slots, k as usize + 1, next_slot, step.next.vel_mps)
                 })
                 .sum();
-            // The step's cost in the objective's own units, as the value function has it.
-            let q = self.objective.step_cost(&step) + priced_to_go;
+            // The step's cost in the objective's own units, as the value function has it (one
+            // function of weight 1 sums to the very bits of its own price and value).
+            let q = self.objective.step_cost(&step) + lambda * step.dt_s + to_go;
             if q < FEASIBLE_BELOW && best.is_none_or(|(b, _)| q < b) {
                 best = Some((q, step));
             }
