@@ -1022,6 +1022,10 @@ impl Solver {
             };
         }
         let slots = rules.mode_slots();
+        let lambda: f64 = blend
+            .iter()
+            .map(|&(weight, lambda, _)| weight * lambda)
+            .sum();
         let mut best: Option<(f64, crate::sim::env::Step)> = None;
         for (&a, &mode) in self.replay_actions.iter().zip(&self.replay_modes) {
             if !rules.allows(state.mode, mode) {
@@ -1031,14 +1035,10 @@ impl Solver {
             if step.overspeed {
                 continue;
             }
-            let lambda: f64 = blend
-                .iter()
-                .map(|&(weight, lambda, _)| weight * lambda)
-                .sum();
+            let next_slot = rules.slot(mode);
             let to_go: f64 = blend
                 .iter()
                 .map(|&(weight, _, values)| {
-                    let next_slot = rules.slot(mode);
                     weight
                         * self.value_at(values, slots, k as usize + 1, next_slot, step.next.vel_mps)
                 })
@@ -1211,12 +1211,12 @@ impl OnTimeFeedback<'_> {
                 state.vel_mps,
             )
         };
-        let last = self.rungs.len() - 1;
-        let k = (0..self.rungs.len())
-            .find(|&k| to_go_s(&self.rungs[k]) <= left_s)
-            .unwrap_or(last);
+        let Some(k) = self.rungs.iter().position(|r| to_go_s(r) <= left_s) else {
+            let last = self.rungs.last().expect("the ladder is never empty");
+            return vec![(1.0, last)];
+        };
         let fitting = &self.rungs[k];
-        if self.price == OnTimePrice::Rung || k == 0 || to_go_s(fitting) > left_s {
+        if self.price == OnTimePrice::Rung || k == 0 {
             return vec![(1.0, fitting)];
         }
         let cheaper = &self.rungs[k - 1];

@@ -123,22 +123,15 @@ fn demonstration(
         let mut runs = vec![DemoRun::open_loop(profile.actions)];
         if keys.noise > 0.0 {
             let lambda = profile.lambda_kwh_per_s;
+            let on_time = |price| {
+                Expert::OnTime(solver.on_time_feedback(config.rules, lambda, arrival_s, price))
+            };
             let expert = match keys.expert {
                 DemonstrationExpert::Feedback => {
                     Expert::Feedback(solver.feedback(config.rules, lambda))
                 }
-                DemonstrationExpert::OnTime => Expert::OnTime(solver.on_time_feedback(
-                    config.rules,
-                    lambda,
-                    arrival_s,
-                    OnTimePrice::Rung,
-                )),
-                DemonstrationExpert::OnTimeInterpolated => Expert::OnTime(solver.on_time_feedback(
-                    config.rules,
-                    lambda,
-                    arrival_s,
-                    OnTimePrice::Interpolated,
-                )),
+                DemonstrationExpert::OnTime => on_time(OnTimePrice::Rung),
+                DemonstrationExpert::OnTimeInterpolated => on_time(OnTimePrice::Interpolated),
             };
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(DEMONSTRATION_STREAM);
