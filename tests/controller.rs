@@ -339,3 +339,45 @@ fn the_cli_exports_and_drives_with_a_trajectory_and_refuses_an_unfinished_cell()
 fn execution_rows_of_drive(path: &Path) -> usize {
     read_batches(path).iter().map(RecordBatch::num_rows).sum()
 }
+
+/// A cell whose searching tree values its leaves by the DP (`ssa.tree_leaf_value = "optimal"`,
+/// ours) trains and executes, but is not exported: a controller file carries no DP to value
+/// the leaves with, and a controller without it would drive another policy than the cell's.
+#[test]
+fn a_cell_with_the_dp_at_the_trees_leaves_runs_but_is_not_exported() {
+    let dir = temp_dir("controller-leaf");
+    let pipeline = dir.join("p.toml");
+    fs::write(
+        &pipeline,
+        format!(
+            "name = \"p\"\nline = \"{LINE}\"\nexperiment = \"basic\"\n[grid]\n\
+             sections = [\"up-1\"]\nalgos = [\"ddpg\"]\nvariants = [\"ssa\"]\nseeds = [1]\n\
+             [budget]\nepisodes = 6\nexecution_episodes = 1\n[env]\ndx_m = 100.0\n\
+             [ssa]\ntree_leaf_value = \"optimal\"\ntree_discount = 1.0\n"
+        ),
+    )
+    .unwrap();
+    let results = dir.join("results");
+    run_pipeline_ok(&pipeline, &results, &["--jobs", "1"]);
+    let cell = all_files(&results)
+        .into_iter()
+        .find(|f| f.ends_with("_SUCCESS"))
+        .map(|f| results.join(f).parent().unwrap().to_path_buf())
+        .expect("the cell finished");
+    let failed = ssa_drl()
+        .args([
+            "export",
+            cell.to_str().unwrap(),
+            "--out",
+            dir.join("c.controller").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!failed.status.success());
+    let e = String::from_utf8_lossy(&failed.stderr);
+    assert!(
+        e.contains("_cell.toml") && e.contains("ssa.tree_leaf_value"),
+        "{e}"
+    );
+    fs::remove_dir_all(&dir).unwrap();
+}

@@ -128,6 +128,14 @@ pub fn export(cell_dir: &Path, line: Option<&Path>) -> Result<Artifact, ExportEr
         .unwrap_or_default()
         .resolve(&training)
         .map_err(|p| err(&state_path, format!("{}: {}", p.key, p.problem)))?;
+    if !ssa.tree_leaf_value.is_none() {
+        return Err(err(
+            &state_path,
+            "ssa.tree_leaf_value: a controller file carries no DP value function to look ahead \
+             with; export a cell without it"
+                .to_string(),
+        ));
+    }
     let tree = crate::ssa::execution_search(&ssa.search);
     let model_path = cell_dir.join(MODEL_FILE);
     let (policy_kind, policy) = deployed_policy(&model_path, &parts.algo)?;

@@ -26,7 +26,7 @@ use crate::nn::Backend;
 pub(super) use crate::settings::{problem, Checked, Problem};
 use crate::shield::{Monitor, ShieldConfig, Spec};
 use crate::ssa::settings::{
-    Demonstration, DemonstrationExpert, SsaSectionConfig, TrainingSectionConfig,
+    Demonstration, DemonstrationExpert, SsaSectionConfig, TrainingSectionConfig, TreeLeafValue,
 };
 pub use crate::ssa::settings::{SsaSettings, TrainingSettings, TreeDepth};
 use crate::ssa::training::TrainingConfig;
@@ -198,7 +198,13 @@ impl CellHyper {
             imitation_hidden: s.actor_hidden.clone(),
             record_training_every: t.record_every,
             demonstration: None,
+            leaf_value: None,
         }
+    }
+
+    /// `ssa.tree_leaf_value`: what the runner builds for [`SsaConfig::leaf_value`].
+    pub fn tree_leaf_value(&self) -> TreeLeafValue {
+        self.resolved.ssa.tree_leaf_value
     }
 
     /// `ssa.demonstration*`: what the runner solves for [`SsaConfig::demonstration`].

@@ -84,7 +84,7 @@ pub fn execute_policy(
     stop: &dyn Fn() -> bool,
 ) -> Result<(Vec<EpisodeResult>, PhaseTimes), SsaError> {
     let noise = RefCell::new(ChaCha8Rng::seed_from_u64(rng.next_u64()));
-    let mut lp = Loop::new(shield, variant, rng);
+    let mut lp = Loop::of(shield, variant, rng, config);
     // The tree looks ahead with the trained deterministic policy, as in the training run's own
     // execution episodes (also for the noise test, whose actions are not the policy's).
     let mut deployed = DeployedProposer {

@@ -27,6 +27,7 @@
 //! not the tree's, because the exploration noise and the SAC samples live in the agent; results
 //! are still a function of the seeds alone.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use ndarray::{Array2, ArrayView2};
@@ -42,7 +43,8 @@ use crate::ssa::additional_actor::{
     DeploymentCheck, ImitationActor, ImitationConfig, Trajectory, TrajectoryErrors,
 };
 use crate::ssa::searching_tree::{
-    search, Proposer, SafetyOracle, SearchConfig, SearchError, SearchRequest, SearchSettings,
+    search, LeafValue, Proposer, SafetyOracle, SearchConfig, SearchError, SearchRequest,
+    SearchSettings,
 };
 use crate::ssa::training::{ObsNormalizer, TrainingConfig, TrainingError, OBS_DIM};
 
@@ -289,6 +291,9 @@ pub struct SsaConfig {
     /// trajectory is offered to D-hat like a training episode's; not in the paper, see
     /// [`settings::Demonstration`]). The caller solves them; this module does not know how.
     pub demonstration: Option<Demonstrated>,
+    /// The searching tree's leaf value in training and execution (`ssa.tree_leaf_value`; not
+    /// in the paper; `None`: `eq:treereturn` as written). The caller builds it.
+    pub leaf_value: Option<Arc<dyn LeafValue>>,
 }
 
 /// A demonstration for D-hat: runs, each driven from the start behind the shield and offered
@@ -330,6 +335,7 @@ impl Default for SsaConfig {
             imitation_hidden: crate::agents::PAPER_HIDDEN.to_vec(),
             record_training_every: 50,
             demonstration: None,
+            leaf_value: None,
         }
     }
 }
@@ -614,6 +620,7 @@ struct Loop<'a> {
     variant: Variant,
     norm: ObsNormalizer,
     rng: &'a mut ChaCha8Rng,
+    leaf_value: Option<&'a dyn LeafValue>,
 }
 
 impl<'a> Loop<'a> {
@@ -625,6 +632,20 @@ impl<'a> Loop<'a> {
             variant,
             norm: ObsNormalizer::new(env),
             rng,
+            leaf_value: None,
+        }
+    }
+
+    /// The loop of `config`'s run: its searching tree looks ahead with `config.leaf_value`.
+    fn of(
+        shield: &'a Shield,
+        variant: Variant,
+        rng: &'a mut ChaCha8Rng,
+        config: &'a SsaConfig,
+    ) -> Loop<'a> {
+        Loop {
+            leaf_value: config.leaf_value.as_deref(),
+            ..Loop::new(shield, variant, rng)
         }
     }
 
@@ -662,6 +683,7 @@ impl<'a> Loop<'a> {
                 t,
                 record: false,
                 deadline: None,
+                leaf_value: self.leaf_value,
             };
             let action = search(self.env, tree, self.shield, proposer, self.rng, &request)?.action;
             PhaseTimes::lap(&mut tree_s, tree_start);
@@ -712,7 +734,7 @@ pub fn run(
     let actor_lr = agent.actor_lr();
     let mut mu_hat = MlpActor::new(OBS_DIM, &config.imitation_hidden, actor_lr, rng);
     let mut d_hat = BestTrajectories::new(&config.imitation);
-    let mut lp = Loop::new(shield, variant, rng);
+    let mut lp = Loop::of(shield, variant, rng, config);
     if let (Variant::Ssa, Some(demo)) = (variant, &config.demonstration) {
         for run in &demo.runs {
             if let Some(trajectory) = drive_demonstration(&lp, run)? {

@@ -19,8 +19,14 @@
 //!   never trusted.
 //! - A candidate of `A'` the oracle rejects is recorded and never chosen; if every candidate that
 //!   the oracle accepts is pruned, the choice falls back to the best one-step reward among them
-//!   (`SearchOutcome::fallback`), so the tree always returns an action the oracle accepted.
+//!   (`SearchOutcome::fallback`; with a leaf value, below, the roots are scored as leaves), so
+//!   the tree always returns an action the oracle accepted.
 //! - Ties in `eq:safeac` go to the first candidate in `A'` order.
+//! - Not in the paper, off by default: a leaf's value may add an estimate of the return from
+//!   its state on ([`LeafValue`], `ssa.tree_leaf_value`), weighted like a child:
+//!   `r_ex = r_si + discount * V(s)`, and a leaf without an estimate is pruned. Without it a
+//!   root is scored by the few steps within the horizon alone, where a full brake earns its
+//!   regenerated energy and the traction that wins the speed back lies beyond the leaves.
 //!
 //! All candidates' trees grow level by level together, so a level costs one batched proposer call
 //! (one forward pass of the actor over every open node). Randomness comes only from the caller's
@@ -59,6 +65,14 @@ pub trait Proposer {
         rng: &mut R,
         out: &mut Vec<f64>,
     );
+}
+
+/// An estimate of the return (reward units) from a state on to the end of the episode, for
+/// the leaves of the tree (`ssa.tree_leaf_value`; not in the paper). The caller builds it; this
+/// module does not know how.
+pub trait LeafValue: Send + Sync + std::fmt::Debug {
+    /// `None` where there is no estimate: the leaf is pruned like one that cannot go on.
+    fn value(&self, state: &EnvState) -> Option<f64>;
 }
 
 /// How deep each candidate's tree grows below its root.
@@ -214,6 +228,9 @@ pub struct SearchRequest<'a, M> {
     /// Give up with [`SearchError::Deadline`] once this instant has passed (checked before the
     /// roots and before each expansion level): a controller's bounded decision time.
     pub deadline: Option<Instant>,
+    /// Added, times the discount, to the value of each leaf that does not end the episode
+    /// ([`LeafValue`]; `None`: the paper's `eq:treereturn`).
+    pub leaf_value: Option<&'a dyn LeafValue>,
 }
 
 impl<'a, M> SearchRequest<'a, M> {
@@ -226,6 +243,7 @@ impl<'a, M> SearchRequest<'a, M> {
             t,
             record: false,
             deadline: None,
+            leaf_value: None,
         }
     }
 }
@@ -406,7 +424,7 @@ where
     }
 
     // Pruning and `eq:treereturn`, leaves first: children always follow their parent in `nodes`.
-    let values = returns(&nodes, levels, config.discount);
+    let values = returns(&nodes, levels, config.discount, request.leaf_value);
     stats.nodes = nodes.iter().filter(|n| n.safe).count() as u64;
     stats.rejected = nodes.len() as u64 - stats.nodes;
     stats.pruned = nodes
@@ -421,8 +439,17 @@ where
     let (candidate, fallback) = match argmax(root_values.iter().copied()) {
         Some(m) => (m, false),
         None => {
-            let one_step = nodes[..n_roots].iter().map(|n| n.safe.then_some(n.reward));
-            (argmax(one_step).expect("a safe root exists"), true)
+            // Every tree pruned: the roots scored as leaves (a one-step look-ahead), else, where
+            // the leaf value has no estimate for any, by their reward alone.
+            let roots = &nodes[..n_roots];
+            let as_leaves = roots.iter().map(|n| {
+                n.safe
+                    .then(|| leaf_return(n, config.discount, request.leaf_value))
+                    .flatten()
+            });
+            let one_step = roots.iter().map(|n| n.safe.then_some(n.reward));
+            let m = argmax(as_leaves).or_else(|| argmax(one_step));
+            (m.expect("a safe root exists"), true)
         }
     };
 
@@ -481,6 +508,17 @@ fn judged<O: SafetyOracle>(
     }
 }
 
+/// The value of `n` as a leaf that does not end the episode: its reward, plus `discount` times
+/// the leaf value of its state where one is given (`None`: the leaf value has no estimate).
+/// Without a leaf value the reward alone, not `+ 0.0`: that turns -0.0 into 0.0, which
+/// `total_cmp` tells apart.
+fn leaf_return<M>(n: &Node<M>, discount: f64, leaf_value: Option<&dyn LeafValue>) -> Option<f64> {
+    match leaf_value {
+        None => Some(n.reward),
+        Some(v) => v.value(&n.state).map(|beyond| n.reward + discount * beyond),
+    }
+}
+
 /// Nodes among `range` that get children: accepted, episode still running, above the leaf level.
 fn expandable<M>(nodes: &[Node<M>], range: std::ops::Range<usize>, levels: u32) -> Vec<u32> {
     range
@@ -493,8 +531,14 @@ fn expandable<M>(nodes: &[Node<M>], range: std::ops::Range<usize>, levels: u32) 
 }
 
 /// `eq:treereturn` for every node, with pruning: `None` for rejected nodes and for nodes above the
-/// leaf level none of whose children survived.
-fn returns<M>(nodes: &[Node<M>], levels: u32, discount: f64) -> Vec<Option<f64>> {
+/// leaf level none of whose children survived. A leaf that does not end the episode adds
+/// `discount * leaf_value` of its state where one is given.
+fn returns<M>(
+    nodes: &[Node<M>],
+    levels: u32,
+    discount: f64,
+    leaf_value: Option<&dyn LeafValue>,
+) -> Vec<Option<f64>> {
     let mut sum = vec![0.0; nodes.len()];
     let mut count = vec![0u32; nodes.len()];
     let mut values = vec![None; nodes.len()];
@@ -502,8 +546,10 @@ fn returns<M>(nodes: &[Node<M>], levels: u32, discount: f64) -> Vec<Option<f64>>
         let n = &nodes[i];
         let value = if !n.safe {
             None
-        } else if n.episode_end || n.depth == levels {
-            Some(n.reward) // leaf
+        } else if n.episode_end {
+            Some(n.reward) // leaf: nothing comes after it
+        } else if n.depth == levels {
+            leaf_return(n, discount, leaf_value)
         } else if count[i] == 0 {
             None // pruned: no child reached the leaf step
         } else {
@@ -541,6 +587,27 @@ impl SafetyOracle for StaticLimitOracle {
 
     fn judge(&self, _state: &EnvState, _monitor: (), step: &Step) -> Option<()> {
         (!step.overspeed).then_some(())
+    }
+}
+
+/// A proposer of `width` copies of one action per state, `f(state)`, drawing nothing: a
+/// deterministic stand-in for a policy in tests.
+#[cfg(test)]
+pub(crate) struct PerState<F>(pub F);
+
+#[cfg(test)]
+impl<F: FnMut(&EnvState) -> f64> Proposer for PerState<F> {
+    fn propose<R: rand_core::Rng + ?Sized>(
+        &mut self,
+        states: &[EnvState],
+        width: usize,
+        _rng: &mut R,
+        out: &mut Vec<f64>,
+    ) {
+        for s in states {
+            let a = (self.0)(s);
+            out.extend(std::iter::repeat_n(a, width));
+        }
     }
 }
 
@@ -649,6 +716,7 @@ mod tests {
             t,
             record: true,
             deadline: None,
+            leaf_value: None,
         }
     }
 
@@ -865,6 +933,86 @@ mod tests {
             .iter()
             .flatten()
             .all(|&v| v < chosen));
+    }
+
+    /// A leaf value that pays for speed (a stand-in for the rest of the section).
+    #[derive(Debug)]
+    struct PaysForSpeed {
+        per_mps: f64,
+    }
+
+    impl LeafValue for PaysForSpeed {
+        fn value(&self, state: &EnvState) -> Option<f64> {
+            Some(self.per_mps * state.vel_mps)
+        }
+    }
+
+    /// Knows nothing beyond any leaf.
+    #[derive(Debug)]
+    struct NoEstimate;
+
+    impl LeafValue for NoEstimate {
+        fn value(&self, _state: &EnvState) -> Option<f64> {
+            None
+        }
+    }
+
+    /// `ssa.tree_leaf_value`: a leaf adds `discount * V(s)` to its reward, so a value of the
+    /// rest of the section can overturn the horizon's choice (here the best one-step reward,
+    /// the strongest brake: its regeneration); a leaf without an estimate is pruned, and with
+    /// every leaf pruned the choice falls back to the one-step reward.
+    #[test]
+    fn a_leaf_value_adds_the_rest_of_the_section_to_the_leaves() {
+        // Without the mid-step time term, as in `pipelines/beyond.toml`.
+        let line = Line::shipped();
+        let no_step_speed = EnvConfig {
+            reward: crate::sim::reward::RewardWeights {
+                step_speed: 0.0,
+                ..Default::default()
+            },
+            ..EnvConfig::default()
+        };
+        let env = TrainEnv::new(
+            line.section("up-4").unwrap(),
+            line.vehicle(),
+            &no_step_speed,
+        )
+        .unwrap();
+        let s = state_at(&env, 16, 15.0);
+        let candidates = [-1.0, -0.5, 0.0];
+        let run = |c: &SearchConfig, leaf_value: Option<&dyn LeafValue>| {
+            let req = SearchRequest {
+                leaf_value,
+                ..request(&s, (), &candidates, 0)
+            };
+            search(
+                &env,
+                c,
+                &StaticLimitOracle,
+                &mut Fixed(vec![0.0]),
+                &mut rng(),
+                &req,
+            )
+            .unwrap()
+        };
+        let one_step = config(1, DepthRule::Fixed { levels: 0 });
+        let paper = run(&one_step, None);
+        assert_eq!(paper.action, -1.0);
+        let speed = PaysForSpeed { per_mps: 1e3 };
+        let valued = run(&one_step, Some(&speed));
+        assert_eq!(valued.action, 0.0);
+        // The root's value: its reward plus the discounted value of the state it reaches.
+        let coast = env.transition(&s, 0.0).unwrap();
+        let expected = coast.reward.total + 0.9 * (1e3 * coast.next.vel_mps);
+        assert_eq!(valued.values[2], Some(expected));
+        // Deeper: the leaves two levels down carry it.
+        let two = config(1, DepthRule::Fixed { levels: 2 });
+        assert_eq!(run(&two, None).action, -1.0);
+        assert_eq!(run(&two, Some(&speed)).action, 0.0);
+        let blind = run(&two, Some(&NoEstimate));
+        assert!(blind.fallback);
+        assert_eq!(blind.action, paper.action);
+        assert_eq!(blind.stats.pruned, blind.stats.nodes);
     }
 
     #[test]

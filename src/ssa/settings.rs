@@ -140,6 +140,12 @@ pub struct SsaSettings {
     pub tree_depth: TreeDepth,
     /// Expansion levels below each root with `tree_depth = "fixed"`.
     pub tree_levels: i64,
+    /// What a leaf of the tree adds to its reward (`none`, the default: nothing, the paper's
+    /// `eq:treereturn`; `optimal`: the DP's value of the leaf's state, see [`TreeLeafValue`]).
+    /// Written into the canonical TOML only when set, so the default leaves cell keys as they
+    /// were.
+    #[serde(skip_serializing_if = "TreeLeafValue::is_none")]
+    pub tree_leaf_value: TreeLeafValue,
     /// mu-hat's hidden layers.
     pub actor_hidden: Vec<i64>,
     /// mu-hat's learning rate as a multiple of the agent's actor learning rate.
@@ -230,6 +236,27 @@ impl Demonstration {
     }
 }
 
+/// The searching tree's leaf value (`ssa.tree_leaf_value`); not in the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TreeLeafValue {
+    /// A leaf's value is its reward (`eq:treereturn`).
+    #[default]
+    None,
+    /// The reward's per-step terms to go, as the DP of the cell's environment prices them from
+    /// the leaf's state (objective `reward`, at the price of time of its optimum at the
+    /// schedule): the rest of the section beyond the tree's horizon, so a brake is charged
+    /// for the traction that wins its speed back. With `tree_discount < 1` the estimate is
+    /// discounted like a child.
+    Optimal,
+}
+
+impl TreeLeafValue {
+    pub fn is_none(&self) -> bool {
+        *self == TreeLeafValue::None
+    }
+}
+
 /// The DP policy of the DART copies (`ssa.demonstration_expert`); not in the paper.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -278,6 +305,7 @@ impl Default for SsaSettings {
             tree_discount: search.discount,
             tree_depth: depth,
             tree_levels: levels,
+            tree_leaf_value: TreeLeafValue::None,
             actor_hidden: s.imitation_hidden.iter().map(|&n| n as i64).collect(),
             actor_lr_factor: widen(im.lr_factor),
             best_trajectories: i64::from(im.capacity),
@@ -303,6 +331,7 @@ impl Default for SsaSettings {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SsaSectionConfig {
     pub search: SearchConfig,
+    pub tree_leaf_value: TreeLeafValue,
     pub imitation: ImitationConfig,
     pub actor_hidden: Vec<usize>,
     pub store_rejected: bool,
@@ -439,6 +468,7 @@ impl SsaSettings {
         let demonstration_copies = self.demonstration_copies(n_hat)?;
         Ok(SsaSectionConfig {
             search,
+            tree_leaf_value: self.tree_leaf_value,
             imitation,
             actor_hidden: layers("ssa.actor_hidden", &self.actor_hidden)?,
             store_rejected: self.store_rejected,

@@ -1237,6 +1237,60 @@ impl OnTimeFeedback<'_> {
     }
 }
 
+/// The DP's value function at one price of time, owning its solver: from any state, the cost
+/// to go to the stop (the objective's units, plus the price times the running time to go) of
+/// the DP's policy there. What [`Feedback`] looks one step ahead on, as a number.
+pub struct CostToGo {
+    solver: Solver,
+    rules: Rules,
+    lambda: f64,
+    values: Vec<f64>,
+}
+
+impl CostToGo {
+    /// One backward sweep of `solver` under `rules` at `lambda` (objective units per s).
+    pub fn new(solver: Solver, rules: Rules, lambda: f64) -> CostToGo {
+        let values = solver.backward(rules, lambda);
+        CostToGo {
+            solver,
+            rules,
+            lambda,
+            values,
+        }
+    }
+
+    /// The cost to go from `state`; `None` where the DP has no way on from it on its grid
+    /// (e.g. too fast to stop, or off the speed grid) or the episode is over.
+    pub fn at(&self, state: &EnvState) -> Option<f64> {
+        if state.done || state.step >= self.solver.env.n_steps() {
+            return None;
+        }
+        let cost = self.solver.value_at(
+            &self.values,
+            self.rules.mode_slots(),
+            state.step as usize,
+            self.rules.slot(state.mode),
+            state.vel_mps,
+        );
+        (cost < FEASIBLE_BELOW).then_some(cost)
+    }
+
+    pub fn lambda(&self) -> f64 {
+        self.lambda
+    }
+}
+
+impl std::fmt::Debug for CostToGo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CostToGo")
+            .field("section", &self.solver.env.section_id())
+            .field("objective", &self.solver.objective)
+            .field("rules", &self.rules)
+            .field("lambda", &self.lambda)
+            .finish_non_exhaustive()
+    }
+}
+
 /// Keeps `candidate` in `best` if it meets the limit at a lower cost; its slack (s) if it meets
 /// the limit.
 fn keep_within(

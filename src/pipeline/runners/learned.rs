@@ -25,7 +25,8 @@ use super::{
 use crate::agents::noise::standard_normal;
 use crate::agents::Agent;
 use crate::baselines::optimal::{
-    Feedback, OnTimeFeedback, OnTimePrice, OptimalConfig, OptimalError, Solver, TimeLimit,
+    CostToGo, Feedback, Objective, OnTimeFeedback, OnTimePrice, OptimalConfig, OptimalError,
+    Solver, TimeLimit,
 };
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Activation, Mlp, MlpSpec};
@@ -38,7 +39,8 @@ use crate::pipeline::vocabulary::{Algo, Experiment, ExperimentConfig, Variant};
 use crate::shield::Shield;
 use crate::sim::env::{EnvState, TrainEnv};
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
-use crate::ssa::settings::{Demonstration, DemonstrationExpert};
+use crate::ssa::searching_tree::LeafValue;
+use crate::ssa::settings::{Demonstration, DemonstrationExpert, TreeLeafValue};
 use crate::ssa::training::{ObsNormalizer, OBS_DIM};
 use crate::ssa::{DemoRun, Demonstrated, SsaConfig};
 
@@ -148,6 +150,42 @@ fn demonstration(
     }))
 }
 
+/// `ssa.tree_leaf_value = "optimal"` for an `ssa` cell: the DP of the cell's environment with
+/// the reward's per-step terms as its objective, at the price of time of its optimum at the
+/// schedule (the fastest run's where the schedule is below it); `None` otherwise.
+fn leaf_value(
+    ctx: &CellContext,
+    variant: Variant,
+) -> Result<Option<Arc<dyn LeafValue>>, RunnerError> {
+    if variant != Variant::Ssa || ctx.config.hyper.tree_leaf_value() == TreeLeafValue::None {
+        return Ok(None);
+    }
+    let failed = |e: OptimalError| RunnerError::Failed(format!("ssa.tree_leaf_value: {e}"));
+    let config = OptimalConfig {
+        env: ctx.config.env.clone(),
+        objective: Objective::Reward,
+        ..OptimalConfig::default()
+    };
+    let solver = Solver::new(ctx.section, ctx.vehicle, &config).map_err(failed)?;
+    let solved = match solver.solve(config.rules, config.time) {
+        Err(OptimalError::Infeasible { .. }) => solver.solve(config.rules, TimeLimit::MinimumTime),
+        solved => solved,
+    }
+    .map_err(failed)?;
+    let cost = CostToGo::new(solver, config.rules, solved.lambda_kwh_per_s);
+    Ok(Some(Arc::new(RewardToGo(cost))))
+}
+
+/// The reward to go of [`leaf_value`]: the DP's cost to go, negated.
+#[derive(Debug)]
+struct RewardToGo(CostToGo);
+
+impl LeafValue for RewardToGo {
+    fn value(&self, state: &EnvState) -> Option<f64> {
+        self.0.at(state).map(|cost| -cost)
+    }
+}
+
 /// The DP policy that drives and labels the DART copies (`ssa.demonstration_expert`).
 enum Expert<'a> {
     Feedback(Feedback<'a>),
@@ -246,6 +284,7 @@ impl LearnedRunner {
         if variant == Variant::Ssa {
             config.demonstration = demonstration(ctx, &shield, agent_seed)?;
         }
+        config.leaf_value = leaf_value(ctx, variant)?;
         let stop = || ctx.stop.load(Ordering::Relaxed);
         let mut progress = |n| ctx.episodes_done(n);
         let run = crate::ssa::run(
@@ -499,6 +538,11 @@ pub(super) fn execute_trained(
         .map_err(|e| RunnerError::Failed(e.to_string()))?;
     let stop = || ctx.stop.load(Ordering::Relaxed);
     let episodes = ctx.config.execution_episodes;
+    // The tree's leaf value is the deploying cell's section's, not the source's.
+    let config = SsaConfig {
+        leaf_value: leaf_value(ctx, variant)?,
+        ..actor.config.clone()
+    };
     let mut tables = CellTables::default();
     for execution in executions {
         let actions = match execution.constant {
@@ -512,7 +556,7 @@ pub(super) fn execute_trained(
             agent.as_mut(),
             &shield,
             variant,
-            &actor.config,
+            &config,
             actions,
             execution.disturbance,
             episodes,
@@ -596,6 +640,111 @@ mod tests {
             })
             .collect();
         assert_eq!(Some(&executed), clean.targets.as_ref());
+    }
+
+    /// `tree_leaf_value = "optimal"`, on the state where `kept-sections/`'s down-6 seed 1 lost
+    /// its energy (2.45 times the optimum): its execution's first ten actions (steps.parquet)
+    /// bring it to 378 m at 19.40 m/s, 0.04 m/s under the 70 km/h limit on the down-gradient,
+    /// where the shield rejects its clone's coasting. The paper's tree (execution width 1,
+    /// discount 0.9, leaves at the next update; the DP's feedback policy proposing in place of
+    /// the clone) brakes at 0.9 or more there (that run, with its clone, at 1.0): the brake's
+    /// regeneration is the best reward at the root, and the traction that wins the speed back
+    /// comes later, discounted. With the DP's reward to go at the leaves, or without the
+    /// discount, the tree brakes only as much as the limit needs, and keeps the speed.
+    #[test]
+    fn the_dp_leaf_value_charges_a_brake_for_the_speed_it_loses() {
+        use crate::ssa::searching_tree::{
+            search, DepthRule, PerState, SearchConfig, SearchRequest, SearchSettings,
+        };
+        let line = Line::shipped();
+        let section = line.section("down-6").unwrap();
+        let env_config = crate::sim::env::EnvConfig {
+            coast_band: 0.01,
+            reward: crate::sim::reward::RewardWeights {
+                step_speed: 0.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let env = TrainEnv::new(section, line.vehicle(), &env_config).unwrap();
+        let shield = Shield::new(&env, &crate::shield::ShieldConfig::default()).unwrap();
+        let mut s = shield.initial_state();
+        for a in [
+            1.0,
+            1.0,
+            0.9999993443489075,
+            0.9858754277229309,
+            0.05061698332428932,
+            0.022709473967552185,
+            0.013332182541489601,
+            0.001227899338118732,
+            -0.007288156542927027,
+            -0.012616432271897793,
+        ] {
+            let decision = shield.decide(&s, a).unwrap();
+            assert!(decision.intervention.is_none());
+            s = decision.checked.next;
+        }
+        assert_eq!((s.env.step, (s.env.vel_mps * 100.0).round()), (10, 1940.0));
+        assert!(shield.decide(&s, 0.0).unwrap().intervention.is_some());
+
+        let energy = OptimalConfig {
+            env: env_config.clone(),
+            ..OptimalConfig::default()
+        };
+        let solver = Solver::new(section, line.vehicle(), &energy).unwrap();
+        let profile = solver.solve(energy.rules, energy.time).unwrap();
+        let feedback = solver.feedback(energy.rules, profile.lambda_kwh_per_s);
+        let mut expert: Policy = PerState(Box::new(|s| feedback.action(s).unwrap_or(0.0)));
+        let reward = OptimalConfig {
+            objective: Objective::Reward,
+            ..energy.clone()
+        };
+        let reward_solver = Solver::new(section, line.vehicle(), &reward).unwrap();
+        let lambda = reward_solver
+            .solve(reward.rules, reward.time)
+            .unwrap()
+            .lambda_kwh_per_s;
+        let to_go = RewardToGo(CostToGo::new(reward_solver, reward.rules, lambda));
+
+        let candidates = shield.safe_actions(&s);
+        type Policy<'a> = PerState<Box<dyn FnMut(&EnvState) -> f64 + 'a>>;
+        let choose = |discount, leaf_value: Option<&dyn LeafValue>, proposer: &mut Policy| {
+            let tree = SearchConfig::new(&SearchSettings {
+                width: 1,
+                discount,
+                depth: DepthRule::NextUpdate { t_up: 5 },
+            })
+            .unwrap();
+            let request = SearchRequest {
+                leaf_value,
+                ..SearchRequest::new(&s.env, s.q, &candidates, 10)
+            };
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            search(&env, &tree, &shield, proposer, &mut rng, &request)
+                .unwrap()
+                .action
+        };
+        let paper = choose(0.9, None, &mut expert);
+        assert!(paper <= -0.9, "{paper} of {candidates:?}");
+        let next = |a| env.transition(&s.env, a).unwrap().next.vel_mps;
+        let to_go: Option<&dyn LeafValue> = Some(&to_go);
+        // Measured: -0.1 each, the mildest brake the limit allows. With the DP as the proposer
+        // either change alone is enough: the children's traction that wins the speed back is
+        // within the horizon, and only the discount hid it.
+        for (discount, leaf_value) in [(1.0, to_go), (0.9, to_go), (1.0, None)] {
+            let valued = choose(discount, leaf_value, &mut expert);
+            assert!(valued > -0.5, "{discount}: {valued} of {candidates:?}");
+            assert!(next(valued) > next(paper) + 1.0);
+        }
+        // A proposer whose every child the shield rejects (that run's clone proposed traction
+        // right after the brake, which the switching clause forbids) prunes every tree: the
+        // paper's fallback is the best one-step reward, full braking, whatever the discount;
+        // with the leaf value the roots are scored as leaves.
+        let mut traction: Policy = PerState(Box::new(|_| 0.8));
+        assert_eq!(choose(1.0, None, &mut traction), -1.0);
+        let valued = choose(1.0, to_go, &mut traction);
+        assert!(valued > -0.5, "{valued} of {candidates:?}");
     }
 
     /// What `demonstration_expert = "on-time"` does, and what it costs: with the screens' noise
