@@ -358,10 +358,13 @@ fn a_drained_run_finishes_what_it_started_and_the_next_run_the_rest() {
     );
     let summary = stdout(&some);
     assert!(summary.contains(" 0 interrupted"), "{summary}");
-    for state in all_files(&results)
-        .iter()
-        .filter(|f| f.ends_with("_cell.toml"))
-    {
+    // On a loaded machine the 0.12 s may pass before any cell starts: then no folder exists.
+    let written = if results.exists() {
+        all_files(&results)
+    } else {
+        Vec::new()
+    };
+    for state in written.iter().filter(|f| f.ends_with("_cell.toml")) {
         let text = std::fs::read_to_string(results.join(state)).unwrap();
         assert!(
             text.contains("status = \"done\""),
