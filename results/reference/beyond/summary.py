@@ -4,11 +4,15 @@ Shield-DRL of the same configuration and seed, or none), computed from results t
 and the DP baseline (`ssa-drl optimal --objective energy` at each cell's achieved running time).
 
 Run from the repository root:
-    python3 results/reference/beyond/summary.py [--seeds 1,2,3] [--sections] LABEL=TREE ...
+    python3 results/reference/beyond/summary.py [--seeds 1,2,3] [--sections] [--twins TREE] LABEL=TREE ...
 e.g. `paper-lr=results/beyond-screen own-lr=results/beyond-screen-lr`. Prints one row per cell
 (Markdown); `--sections` prints one row per configuration, algorithm and section-direction
 instead, with each seed's numbers and how far a run that misses the goal is from it. `--seeds`
 keeps those seeds only (e.g. the paper campaign's first three beside a three-seed pipeline).
+`--twins TREE` takes the Shield-DRL twins of SSA-DRL cells that have none in their own tree from
+TREE's Shield-DRL cells (matched on section, algorithm, seed and the non-`ssa.*` swept keys): a
+shield cell reads no `ssa.*` key, so an SSA-only pipeline that differs in `ssa.*` keys alone
+shares them (`leaf-sections/` and `kept-sections/`).
 DRL cells are left out: the goal is SSA-DRL's, Shield-DRL is its comparison. SSA_DRL (default
 target/release/ssa-drl) is the binary that solves the DP. Needs: duckdb.
 """
@@ -91,21 +95,24 @@ def executions(label, tree, seeds):
 
 
 def twin(r):
-    """A cell's Shield-DRL twin: same configuration label, section, algorithm, seed and swept
-    keys other than `ssa.*` (a shield cell has no D-hat: its `ssa_*` partitions are defaults)."""
+    """A cell's Shield-DRL twin, but for the configuration label: same section, algorithm, seed
+    and swept keys other than `ssa.*` (a shield cell has no D-hat: its `ssa_*` partitions are
+    defaults)."""
     sweep = "/".join(p for p in r["sweep"].split("/") if not p.startswith("ssa_"))
-    return (r["config"], r["section"], r["algo"], r["seed"], sweep)
+    return (r["section"], r["algo"], r["seed"], sweep)
 
 
-def score(rows):
-    """Adds each row's lateness, DP optimum, energy ratio, its Shield-DRL twin's protects and
-    whether it meets the goal (SSA-DRL rows; None for Shield-DRL)."""
-    shield = {twin(r): r["protects"] for r in rows if r["variant"] == "shield"}
+def score(rows, twin_rows=()):
+    """Adds each row's lateness, DP optimum, energy ratio, its Shield-DRL twin's protects (of
+    its own configuration, else of `twin_rows`) and whether it meets the goal (SSA-DRL rows;
+    None for Shield-DRL)."""
+    shield = {(r["config"], *twin(r)): r["protects"] for r in rows if r["variant"] == "shield"}
+    shared = {twin(r): r["protects"] for r in twin_rows if r["variant"] == "shield"}
     for r in rows:
         r["late_s"] = r["time_s"] - schedule[r["section"]]
         r["opt_kwh"] = optimum_kwh(r["section"], r["time_s"]) if r["stopped"] else None
         r["ratio"] = energy_ratio(r["kwh"], r["opt_kwh"])
-        r["shield_protects"] = shield.get(twin(r))
+        r["shield_protects"] = shield.get((r["config"], *twin(r)), shared.get(twin(r)))
         r["goal"] = goal(r) if r["variant"] == "ssa" else None
 
 
@@ -222,12 +229,13 @@ def main():
     parser.add_argument("trees", nargs="+", metavar="LABEL=TREE")
     parser.add_argument("--seeds", type=lambda s: [int(x) for x in s.split(",")])
     parser.add_argument("--sections", action="store_true", help="one row per section")
+    parser.add_argument("--twins", metavar="TREE", help="Shield-DRL twins for SSA-only trees")
     args = parser.parse_args()
     rows = []
     for arg in args.trees:
         label, _, tree = arg.partition("=")
         rows += executions(label, tree, args.seeds)
-    score(rows)
+    score(rows, executions("twins", args.twins, args.seeds) if args.twins else ())
     (print_sections if args.sections else print_cells)(rows)
     print(
         "\nEnergy / optimum: net energy over the DP's minimum for the running time achieved;"
