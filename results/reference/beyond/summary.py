@@ -95,9 +95,9 @@ def executions(label, tree, seeds):
 
 
 def twin(r):
-    """A cell's Shield-DRL twin, but for the configuration label: same section, algorithm, seed
-    and swept keys other than `ssa.*` (a shield cell has no D-hat: its `ssa_*` partitions are
-    defaults)."""
+    """What a cell shares with its Shield-DRL twin: section, algorithm, seed and the swept keys
+    other than `ssa.*` (a shield cell has no D-hat: its `ssa_*` partitions are defaults).
+    `score` adds the configuration label for twins from the cell's own tree."""
     sweep = "/".join(p for p in r["sweep"].split("/") if not p.startswith("ssa_"))
     return (r["section"], r["algo"], r["seed"], sweep)
 
