@@ -8,11 +8,14 @@
 #   results/reference/chunk.sh paper 50            # from the repository root, in the background:
 #   setsid nohup results/reference/chunk.sh paper 50 > chunk.log 2>&1 &
 #   results/reference/chunk.sh pipelines/beyond.toml 50 beyond/all-sections
+#   SSA_DRL_TREE=results/reproduce-paper results/reference/chunk.sh pipelines/transfer.toml 50 paper
 #
 # SSA_DRL_BIN (default target/release/ssa-drl) is the binary; build it first. SSA_DRL_JOBS: the
 # workers (default: the cores). SSA_DRL_MODELS: see publish below. SSA_DRL_FIGURES=1: commit
 # the figures too (see the commit below). The full tree stays untracked under
-# results/reproduce-<PROFILE>/ (results/<pipeline name>/ for a pipeline).
+# results/reproduce-<PROFILE>/ (results/<pipeline name>/ for a pipeline, or SSA_DRL_TREE: one
+# experiment of a campaign as a chunk of its own, into the campaign's tree, as the third example;
+# `run` keys its cells as `reproduce-all` does).
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 target="${1:?usage: chunk.sh PROFILE|PIPELINE.toml [MINUTES] [PUBLISHED]}"
@@ -20,7 +23,7 @@ minutes="${2:-50}"
 bin="${SSA_DRL_BIN:-target/release/ssa-drl}"
 if [[ "$target" == *.toml ]]; then
   name="$(sed -n 's/^name = "\(.*\)"$/\1/p' "$target" | head -1)"
-  tree="results/$name"
+  tree="${SSA_DRL_TREE:-results/$name}"
   run="results/reference/${3:-$name}"
   figures="figures/reference/${3:-$name}"
   label="$name"
@@ -94,8 +97,11 @@ echo "| $(date -u '+%Y-%m-%d %H:%M') | $((after - before)) more: $after of $tota
 # chunk of a run, or where SSA_DRL_FIGURES=1 (e.g. a session's last chunk); every other chunk
 # commits the tables (which the `reference_results` test rebuilds) and puts the committed
 # figures back in the working tree.
+# One pipeline into a campaign's tree (SSA_DRL_TREE) completes that pipeline, not the campaign.
 figures_too=0
-if [ "$after" -eq "$total" ] || [ "${SSA_DRL_FIGURES:-0}" = 1 ]; then figures_too=1; fi
+if { [ "$after" -eq "$total" ] && [ -z "${SSA_DRL_TREE:-}" ]; } || [ "${SSA_DRL_FIGURES:-0}" = 1 ]; then
+  figures_too=1
+fi
 # Two chunks (e.g. the paper campaign and a pipeline, one worker each) may finish together: one
 # commit at a time, so neither fails on git's index lock.
 (
