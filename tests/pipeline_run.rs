@@ -5,7 +5,7 @@
 mod pipeline_support;
 
 use std::path::Path;
-use std::process::Stdio;
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use pipeline_support::*;
@@ -52,6 +52,53 @@ fn jobs_1_and_jobs_2_write_identical_rows() {
     assert_eq!(key(&a), key(&b));
 }
 
+/// The commit a binary says it was built from (`ssa-drl --version`).
+struct BuiltFrom {
+    commit: String,
+    dirty: String,
+}
+
+impl BuiltFrom {
+    fn binary() -> BuiltFrom {
+        let out = Command::new(env!("CARGO_BIN_EXE_ssa-drl"))
+            .arg("--version")
+            .output()
+            .unwrap();
+        let text = String::from_utf8(out.stdout).unwrap();
+        let inner = text.split_once("(commit ").unwrap().1;
+        let (commit, dirty) = inner.trim_end().trim_end_matches(')').split_once(", dirty: ").unwrap();
+        BuiltFrom {
+            commit: commit.to_string(),
+            dirty: dirty.to_string(),
+        }
+    }
+}
+
+/// Runs `git` on this checkout, `None` outside one.
+fn git(args: &[&str]) -> Option<String> {
+    let out = Command::new("git")
+        .arg("-C")
+        .arg(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+#[test]
+fn the_binary_names_the_commit_it_was_built_from() {
+    // cargo reruns build.rs whenever HEAD moves, so the binary this test runs was built from the
+    // checkout's HEAD; a run records that commit, not the one the checkout has at run time.
+    let built = BuiltFrom::binary();
+    match git(&["rev-parse", "HEAD"]) {
+        Some(head) => assert_eq!(built.commit, head),
+        None => assert_eq!(built.commit, "unknown"),
+    }
+    assert!(["true", "false", "unknown"].contains(&built.dirty.as_str()));
+}
+
 #[test]
 fn every_file_carries_provenance() {
     let dir = temp_dir("provenance");
@@ -61,6 +108,7 @@ fn every_file_carries_provenance() {
     let cell = flat_out_cell(&results, "up-1", 7);
     let state = std::fs::read_to_string(cell.join("_cell.toml")).unwrap();
     let success = std::fs::read_to_string(cell.join("_SUCCESS")).unwrap();
+    let built = BuiltFrom::binary();
     for table in ["episodes", "steps", "interventions", "timings"] {
         let meta = metadata(&cell.join(format!("{table}.parquet")));
         assert_eq!(meta["ssa_drl.table"], table);
@@ -74,9 +122,8 @@ fn every_file_carries_provenance() {
         assert_eq!(meta["ssa_drl.cell_key"], success.trim());
         assert!(state.contains(&meta["ssa_drl.cell_key"]));
         assert!(meta["ssa_drl.cell_config"].contains("section = \"up-1\""));
-        let commit = &meta["ssa_drl.git_commit"];
-        assert!(commit.len() == 40 || commit == "unknown", "{commit}");
-        assert!(["true", "false", "unknown"].contains(&meta["ssa_drl.git_dirty"].as_str()));
+        assert_eq!(meta["ssa_drl.git_commit"], built.commit);
+        assert_eq!(meta["ssa_drl.git_dirty"], built.dirty);
         assert!(meta["ssa_drl.started_at"].ends_with('Z'));
         assert!(meta["ssa_drl.finished_at"] >= meta["ssa_drl.started_at"]);
         assert!(!meta["ssa_drl.host"].is_empty());

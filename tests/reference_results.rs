@@ -4,6 +4,9 @@
 //! file. After a change that alters a table (a new column, a formatting change), regenerate them
 //! with `ssa-drl report results/reference/<run> --tables figures/reference/<run>/tables
 //! --figures figures/reference/<run>` and commit the result.
+//!
+//! By default only the paper campaign (`results/reference/paper/`) is rebuilt; set
+//! `SSA_DRL_REFERENCE_RUNS=all` (as `.ci/run` does) to rebuild every committed run.
 
 mod pipeline_support;
 
@@ -47,9 +50,26 @@ fn collect_runs(dir: &Path, runs: &mut Vec<PathBuf>) {
     }
 }
 
+/// The environment variable that widens the check from the paper campaign to every run.
+const ALL_RUNS: &str = "SSA_DRL_REFERENCE_RUNS";
+
+/// The paper campaign, or every committed run where `SSA_DRL_REFERENCE_RUNS=all`.
+fn runs_to_rebuild() -> Vec<PathBuf> {
+    let runs = committed_runs();
+    if std::env::var(ALL_RUNS).is_ok_and(|v| v == "all") {
+        return runs;
+    }
+    let paper = Path::new(ROOT).join("results/reference/paper");
+    eprintln!(
+        "rebuilding results/reference/paper only ({} other committed runs: {ALL_RUNS}=all)",
+        runs.len().saturating_sub(1)
+    );
+    runs.into_iter().filter(|r| *r == paper).collect()
+}
+
 #[test]
 fn committed_tables_are_rebuilt_from_the_committed_results() {
-    let runs = committed_runs();
+    let runs = runs_to_rebuild();
     assert!(
         !runs.is_empty(),
         "no committed run under results/reference/"

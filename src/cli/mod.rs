@@ -17,10 +17,20 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+/// `--version`: the package version and the commit the binary was built from (`build.rs`).
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (commit ",
+    env!("SSA_DRL_GIT_COMMIT"),
+    ", dirty: ",
+    env!("SSA_DRL_GIT_DIRTY"),
+    ")"
+);
+
 #[derive(Debug, Parser)]
 #[command(
     name = "ssa-drl",
-    version,
+    version = VERSION,
     about = "Safe DRL (SSA-DRL) for urban-rail train control"
 )]
 struct Args {

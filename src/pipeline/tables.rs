@@ -26,28 +26,16 @@ pub struct RunProvenance {
     pub host: String,
 }
 
+/// The commit this binary was built from (`build.rs`; `unknown` outside a git checkout).
+pub const BUILD_GIT_COMMIT: &str = env!("SSA_DRL_GIT_COMMIT");
+/// Whether the build's inputs (code, manifests, compiled-in data) differed from that commit:
+/// `true`, `false` or `unknown`.
+pub const BUILD_GIT_DIRTY: &str = env!("SSA_DRL_GIT_DIRTY");
+
 impl RunProvenance {
-    /// Reads the git state of the source tree this binary was built from (at run time; `unknown`
-    /// where that tree or git is gone) and the host name.
+    /// The commit and dirty state this binary was built from (embedded at build time, so a
+    /// checkout that has moved on since does not change them) and the host name.
     pub fn collect(pipeline: &str) -> RunProvenance {
-        let git = |args: &[&str]| {
-            std::process::Command::new("git")
-                .arg("-C")
-                .arg(env!("CARGO_MANIFEST_DIR"))
-                .args(args)
-                .output()
-                .ok()
-                .filter(|o| o.status.success())
-                .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        };
-        let commit = git(&["rev-parse", "HEAD"]);
-        let dirty = match (
-            &commit,
-            git(&["status", "--porcelain", "--untracked-files=no"]),
-        ) {
-            (Some(_), Some(s)) => (!s.is_empty()).to_string(),
-            _ => "unknown".to_string(),
-        };
         let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
             .ok()
             .or_else(|| std::env::var("HOSTNAME").ok())
@@ -56,8 +44,8 @@ impl RunProvenance {
             .unwrap_or_else(|| "unknown".into());
         RunProvenance {
             pipeline: pipeline.to_string(),
-            git_commit: commit.unwrap_or_else(|| "unknown".into()),
-            git_dirty: dirty,
+            git_commit: BUILD_GIT_COMMIT.to_string(),
+            git_dirty: BUILD_GIT_DIRTY.to_string(),
             host,
         }
     }
