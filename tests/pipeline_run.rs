@@ -66,7 +66,11 @@ impl BuiltFrom {
             .unwrap();
         let text = String::from_utf8(out.stdout).unwrap();
         let inner = text.split_once("(commit ").unwrap().1;
-        let (commit, dirty) = inner.trim_end().trim_end_matches(')').split_once(", dirty: ").unwrap();
+        let (commit, dirty) = inner
+            .trim_end()
+            .trim_end_matches(')')
+            .split_once(", dirty: ")
+            .unwrap();
         BuiltFrom {
             commit: commit.to_string(),
             dirty: dirty.to_string(),
