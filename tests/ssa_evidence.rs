@@ -4,7 +4,8 @@
 //! - safety, on one seed (fast): SSA-SAC, SSA-DDPG and Shield-DRL never overspeed in training or
 //!   execution, every execution finishes the trip, every intervention is recorded with a reason;
 //!   plain DRL is trained without a shield and overspeeds early;
-//! - the README's claim, on seeds 1-6 (`--ignored`; `.ci/run` runs it): SSA's execution protect
+//! - the claim of `results/reference/paper/README.md` ("SSA-DRL against Shield-DRL at a test
+//!   budget"), on seeds 1-6 (`--ignored`; `.ci/run` runs it): SSA's execution protect
 //!   count summed over the six seeds is at most 70 % of Shield-DRL's for each section and
 //!   algorithm, and every SSA execution finishes the trip. Every seed counts: no seed is picked.
 //!   One execution episode per seed, since the deployed policy and the environment are
@@ -12,7 +13,8 @@
 //!   schedule + 30 s) does not hold at this budget and is printed, not asserted: at 100
 //!   episodes SSA's executions take 144-757 s against schedules of 101-104 s; at 300
 //!   (`SSA_DRL_EVIDENCE_EPISODES=300`) DDPG's take 125-138 s and SAC's 126-274 s, about where
-//!   the paper's reward itself has its optimum (README, "What the reward asks for").
+//!   the paper's reward itself has its optimum (`results/reference/long-sections/README.md`,
+//!   "What the reward asks for").
 //!
 //! The longer comparison is `pipelines/evidence.toml`.
 
