@@ -3,15 +3,18 @@
 //! (SSA-DRL: a post-posed LTL Shield, a safe-action Searching tree and an Additional actor around
 //! a DRL agent).
 //!
-//! The modules follow the paper's framework figure (`fig:framework`), lowest layer first; a module
-//! imports only the ones above it in this list (`tests/layers.rs` checks it):
-//! - [`toml_path`]: which key a TOML error is about (for the line and pipeline parsers);
+//! The modules follow the paper's framework figure (`fig:framework`), lowest layer first. The two
+//! lowest layers are crates of the workspace, re-exported here, so the compiler keeps them apart:
+//! - [`sim`] (`ssa-drl-sim`): the line, the train and the distance-stepped MDP (section III.E),
+//!   with [`toml_path`] (which key a TOML error is about, for the line and settings parsers);
+//! - [`nn`] (`ssa-drl-nn`): the networks and their SIMD kernels (knows nothing of trains or RL).
+//!
+//! The modules of this crate import only the crates above and the modules before them in this list
+//! (`tests/layers.rs` checks it):
 //! - [`settings`]: a settings problem named by its dotted key, and the checks of written values;
-//! - [`sim`]: the line, the train and the distance-stepped MDP (section III.E);
 //! - [`fixtures`]: deterministic action streams and the searching tree's largest case, shared
 //!   by audits, tests and benchmarks;
 //! - [`shield`]: the post-posed LTL shield (section III.A);
-//! - [`nn`]: the networks (knows nothing of trains or RL);
 //! - [`baselines`]: fixed policies and the optimal-control DP;
 //! - [`agents`]: DDPG and SAC (sections II.C and III.C, `table2`);
 //! - [`ssa`]: Algorithm 2, with the searching tree (Algorithm 1) and the additional actor;
@@ -22,15 +25,14 @@
 //!
 //! See ARCHITECTURE.md for the map and the invariants.
 
-pub mod toml_path;
+pub use ssa_drl_nn as nn;
+pub use ssa_drl_sim as sim;
+pub use ssa_drl_sim::toml_path;
 
 pub mod settings;
 
-pub mod sim;
-
 pub mod fixtures;
 
-pub mod nn;
 pub mod shield;
 
 pub mod agents;

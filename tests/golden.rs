@@ -12,7 +12,7 @@
 //! Blessing refuses to record changed hashes under an unchanged version.
 //!
 //! Instruction sets: the AVX-512 and AVX2 + FMA kernels sum every product as one FMA chain in `k`
-//! order and give the same bits (`src/nn/gemm.rs`), so one set of hashes, `[fma]`, covers both;
+//! order and give the same bits (`crates/ssa-drl-nn/src/kernels/`), so one set of hashes, `[fma]`, covers both;
 //! the portable path (`matrixmultiply`, separate multiply and add) rounds differently and has its
 //! own section, `[portable]`, blessed on such a machine. Hashes are exact: no tolerance. The
 //! `[fma]` hashes, blessed on an AMD EPYC (AVX2 + FMA), pass unchanged on an Intel Xeon whose

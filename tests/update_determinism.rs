@@ -1,5 +1,5 @@
 //! Updates with the paper's networks (4 x 256, batch 256) go through the full register tiles of
-//! `nn::gemm` (the small networks of the agents' unit tests mostly take its narrow paths): two
+//! `nn::kernels` (the small networks of the agents' unit tests mostly take its narrow paths): two
 //! agents built and updated alike end with the same bits, and the updates did change the weights.
 
 use ssa_drl::bench::filled_agent;

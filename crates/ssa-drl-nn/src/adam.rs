@@ -1,7 +1,8 @@
 //! Adam (Kingma and Ba, with PyTorch's defaults and update form) and the soft target update
 //! `theta' <- tau theta + (1 - tau) theta'` of DDPG and SAC.
 
-use super::mlp::{Mlp, MlpGrads};
+use crate::kernels::{self, AdamCoefficients};
+use crate::mlp::{Mlp, MlpGrads};
 
 /// Adam settings; `Default` is PyTorch's (betas 0.9, 0.999, eps 1e-8) with a learning rate of 1e-3.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,7 +75,7 @@ impl Adam {
         let c = self.config;
         let bc1 = 1.0 - (c.beta1 as f64).powi(self.t as i32);
         let bc2 = 1.0 - (c.beta2 as f64).powi(self.t as i32);
-        let coef = Coefficients {
+        let coef = AdamCoefficients {
             beta1: c.beta1,
             beta2: c.beta2,
             step_size: (c.lr as f64 / bc1) as f32,
@@ -83,69 +84,8 @@ impl Adam {
         };
         for (((p, g), m), v) in params.zip(grads).zip(&mut self.m).zip(&mut self.v) {
             assert!(p.len() == g.len() && p.len() == m.len(), "tensor shapes");
-            adam_tensor(coef, p, g, m, v);
+            kernels::adam_update(coef, p, g, m, v);
         }
-    }
-}
-
-#[derive(Clone, Copy)]
-struct Coefficients {
-    beta1: f32,
-    beta2: f32,
-    step_size: f32,
-    inv_sqrt_bc2: f32,
-    eps: f32,
-}
-
-fn adam_tensor(c: Coefficients, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked above).
-            unsafe { adam_tensor_avx512(c, p, g, m, v) };
-            return;
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked above).
-            unsafe { adam_tensor_avx2(c, p, g, m, v) };
-            return;
-        }
-    }
-    adam_tensor_generic(c, p, g, m, v);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn adam_tensor_avx2(
-    c: Coefficients,
-    p: &mut [f32],
-    g: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-) {
-    adam_tensor_generic(c, p, g, m, v);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn adam_tensor_avx512(
-    c: Coefficients,
-    p: &mut [f32],
-    g: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-) {
-    adam_tensor_generic(c, p, g, m, v);
-}
-
-/// Element-wise, so the vector width never changes a result.
-#[inline(always)]
-fn adam_tensor_generic(c: Coefficients, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-        *m = c.beta1 * *m + (1.0 - c.beta1) * g;
-        *v = c.beta2 * *v + (1.0 - c.beta2) * g * g;
-        let denom = v.sqrt() * c.inv_sqrt_bc2 + c.eps;
-        *p -= c.step_size * *m / denom;
     }
 }
 
@@ -153,33 +93,7 @@ fn adam_tensor_generic(c: Coefficients, p: &mut [f32], g: &[f32], m: &mut [f32],
 pub fn soft_update(target: &mut Mlp, online: &Mlp, tau: f32) {
     for (t, o) in target.params_mut().zip(online.tensors()) {
         assert_eq!(t.len(), o.len(), "tensor shapes");
-        soft_update_tensor(t, o, tau);
-    }
-}
-
-fn soft_update_tensor(t: &mut [f32], o: &[f32], tau: f32) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked above).
-            unsafe { soft_update_avx512(t, o, tau) };
-            return;
-        }
-    }
-    soft_update_generic(t, o, tau);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn soft_update_avx512(t: &mut [f32], o: &[f32], tau: f32) {
-    soft_update_generic(t, o, tau);
-}
-
-/// Element-wise, so the vector width never changes a result.
-#[inline(always)]
-fn soft_update_generic(t: &mut [f32], o: &[f32], tau: f32) {
-    for (t, &o) in t.iter_mut().zip(o) {
-        *t = tau * o + (1.0 - tau) * *t;
+        kernels::soft_update(t, o, tau);
     }
 }
 

@@ -2,10 +2,12 @@
 //! ReLU, tanh on the actor output, Adam), in pure Rust on `ndarray` with hand-written forward and
 //! backward passes, so that the tool builds and runs with `cargo` alone.
 //!
-//! - [`mlp`]: dense layers, [`Mlp`] with configurable hidden sizes, batched forward (matrix
-//!   multiply by register-tiled AVX-512 or AVX2 kernels picked at run time, `matrixmultiply`
-//!   elsewhere, single-threaded) and a batch-1 fast path,
-//!   backward to parameter and input gradients, PyTorch's default initialisation from a seeded RNG.
+//! - [`mlp`]: dense layers, [`Mlp`] with configurable hidden sizes, batched forward and a
+//!   batch-1 fast path, backward to parameter and input gradients, PyTorch's default
+//!   initialisation from a seeded RNG.
+//! - [`kernels`]: the SIMD kernels (matrix multiply by register-tiled AVX-512 or AVX2 kernels,
+//!   `matrixmultiply` elsewhere, single-threaded; the batch-1 product; Adam's element-wise
+//!   update) and the one CPU-feature detection that picks them.
 //! - [`adam`]: the Adam optimiser and the soft (Polyak) target update.
 //! - [`loss`]: mean squared error.
 //! - [`checkpoint`]: safetensors files of weights and optimiser state.
@@ -15,17 +17,22 @@
 //!   decay into the denormal range and were measured here to slow an update by an order of
 //!   magnitude without it.
 //!
-//! Everything is f32, deterministic and owns no global state: the same weights, inputs and RNG
-//! seed give bit-identical results whatever other threads do.
+//! Everything is f32 and deterministic, and the only global state is the CPU's features, probed
+//! once: the same weights, inputs and RNG seed give bit-identical results whatever other threads
+//! do. The crate knows nothing of trains or reinforcement learning.
 
 pub mod adam;
 pub mod checkpoint;
-pub(crate) mod gemm;
+pub mod kernels;
 pub mod loss;
 pub mod mlp;
 pub mod network;
 #[cfg(feature = "tch")]
 pub mod tch_backend;
+
+/// The matrix multiply under the path the library's benchmarks name (`nn::gemm::gemm`).
+#[doc(hidden)]
+pub use kernels as gemm;
 
 pub use adam::{soft_update, Adam, AdamConfig};
 pub use mlp::{Activation, Dense, Mlp, MlpCache, MlpGrads, MlpSpec};

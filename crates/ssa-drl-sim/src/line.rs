@@ -12,12 +12,12 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::sim::units::kmh_to_mps;
-use crate::sim::vehicle::{RawVehicle, Vehicle};
+use crate::units::kmh_to_mps;
+use crate::vehicle::{RawVehicle, Vehicle};
 
 /// The line file shipped with the tool, compiled into the binary so it runs from any directory.
-pub const SHIPPED_LINE_PATH: &str = "pipelines/lines/chengdu-line17.toml";
-const SHIPPED_LINE_TOML: &str = include_str!("../../pipelines/lines/chengdu-line17.toml");
+pub(crate) const SHIPPED_LINE_PATH: &str = "pipelines/lines/chengdu-line17.toml";
+const SHIPPED_LINE_TOML: &str = include_str!("../../../pipelines/lines/chengdu-line17.toml");
 
 #[derive(Debug, thiserror::Error)]
 pub enum LineError {
@@ -111,6 +111,7 @@ impl StepFunction {
     }
 
     /// Value in force at position `x_m` (the first value before 0).
+    #[inline]
     pub fn value_at(&self, x_m: f64) -> f64 {
         let i = self.positions_m.partition_point(|&p| p <= x_m);
         self.values[i.saturating_sub(1)]
@@ -133,7 +134,7 @@ impl StepFunction {
     }
 
     /// Mean of `f(value)` over `[from_m, to_m]` weighted by length (exact for a step function).
-    pub fn mean_of(&self, from_m: f64, to_m: f64, f: impl Fn(f64) -> f64) -> f64 {
+    pub(crate) fn mean_of(&self, from_m: f64, to_m: f64, f: impl Fn(f64) -> f64) -> f64 {
         let total: f64 = self
             .pieces(from_m, to_m)
             .into_iter()
@@ -176,6 +177,7 @@ pub struct Section {
 
 impl Section {
     /// Static speed limit (m/s) at `x_m`; 0 at and beyond the stopping point.
+    #[inline]
     pub fn speed_limit_mps(&self, x_m: f64) -> f64 {
         kmh_to_mps(self.speed_limit_kmh.value_at(x_m))
     }
@@ -503,7 +505,7 @@ fn check_speed_limits(
     if points.len() < 2 {
         return Err(err(key, "needs a limit before the stopping point".into()));
     }
-    let top_kmh = crate::sim::units::mps_to_kmh(vehicle.max_line_speed_mps());
+    let top_kmh = crate::units::mps_to_kmh(vehicle.max_line_speed_mps());
     for &(p, v) in &points[..points.len() - 1] {
         if v <= 0.0 {
             return Err(err(

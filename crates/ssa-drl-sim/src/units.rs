@@ -2,10 +2,10 @@
 //! m/s^2, kN, t, kWh); the line data speaks km/h and permille, so conversions live here only.
 
 /// Gravitational acceleration used by the line's research group (m/s^2).
-pub const GRAVITY_MPS2: f64 = 9.8;
+pub(crate) const GRAVITY_MPS2: f64 = 9.8;
 
 /// kilo-joules per kilowatt-hour: a force in kN times a distance in m is kJ.
-pub const KJ_PER_KWH: f64 = 3600.0;
+pub(crate) const KJ_PER_KWH: f64 = 3600.0;
 
 /// km/h -> m/s.
 #[inline]

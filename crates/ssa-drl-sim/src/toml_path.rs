@@ -95,7 +95,7 @@ fn is_the_whole_document(error: &toml::de::Error) -> bool {
 }
 
 /// The string value at `path` (e.g. a `[[section]]`'s `id`), if there is one.
-pub fn string_at(text: &str, path: &[Segment]) -> Option<String> {
+pub(crate) fn string_at(text: &str, path: &[Segment]) -> Option<String> {
     let doc = DeTable::parse(text).ok()?;
     let (Segment::Key(first), rest) = path.split_first()? else {
         return None;

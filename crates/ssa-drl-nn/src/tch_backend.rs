@@ -22,9 +22,9 @@ use ndarray::{Array2, ArrayView2};
 use rand_core::SeedableRng;
 use tch::{Device, Kind, Tensor};
 
-use super::adam::{Adam, AdamConfig};
-use super::mlp::{Activation, Dense, Mlp, MlpCache, MlpGrads, MlpSpec};
-use super::network::Network;
+use crate::adam::{Adam, AdamConfig};
+use crate::mlp::{Activation, Dense, Mlp, MlpCache, MlpGrads, MlpSpec};
+use crate::network::Network;
 
 /// One layer's parameters: `W` (`inputs x outputs`) and `b` (`outputs`).
 #[derive(Debug)]

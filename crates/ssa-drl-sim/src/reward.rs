@@ -54,7 +54,7 @@ pub struct RewardTerms {
 
 /// What a step contributes to the reward.
 #[derive(Debug, Clone, Copy)]
-pub struct StepFacts {
+pub(crate) struct StepFacts {
     pub energy_traction_kwh: f64,
     pub energy_regen_kwh: f64,
     pub avg_speed_mps: f64,
@@ -66,7 +66,7 @@ pub struct StepFacts {
 impl RewardWeights {
     /// `eq:energy`, `eq:time`, `eq:comfort`, `eq:reward` for one step; `scheduled_time_s` and
     /// `scheduled_avg_speed_mps` come from the section's schedule.
-    pub fn evaluate(
+    pub(crate) fn evaluate(
         &self,
         facts: &StepFacts,
         scheduled_time_s: f64,

@@ -2,7 +2,7 @@
 //!
 //! State `(loc, vel, time)` (`eq:stateset`), action `a` in [-1, 1] (`eq:actionset`: a > 0 traction
 //! share, a < 0 braking share), reward `eq:energy`, `eq:time`, `eq:comfort`, `eq:reward`
-//! ([`crate::sim::reward`]). Each step holds the action over `dx` metres: with the resulting
+//! ([`crate::reward`]). Each step holds the action over `dx` metres: with the resulting
 //! acceleration `acc` (constant over the step), `v_{k+1}^2 = v_k^2 + 2 acc dx` and
 //! `dt = 2 dx / (v_k + v_{k+1})`.
 //!
@@ -60,11 +60,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::sim::line::Section;
-use crate::sim::reference;
-use crate::sim::reward::{RewardTerms, RewardWeights, StepFacts};
-use crate::sim::units::kmh_to_mps;
-use crate::sim::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicle};
+use crate::line::Section;
+use crate::reference;
+use crate::reward::{RewardTerms, RewardWeights, StepFacts};
+use crate::units::kmh_to_mps;
+use crate::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicle};
 
 /// Arrival speed (m/s) at the stopping point that still counts as stopped (1 cm/s).
 pub const STOP_TOLERANCE_MPS: f64 = 0.01;
@@ -190,6 +190,7 @@ pub struct EnvState {
 
 impl EnvState {
     /// The agent's observation, `eq:stateset`: (loc m, vel m/s, time s).
+    #[inline]
     pub fn observation(&self) -> [f64; 3] {
         [self.loc_m, self.vel_mps, self.time_s]
     }
@@ -349,33 +350,40 @@ impl TrainEnv {
         })
     }
 
+    #[inline]
     pub fn section_id(&self) -> &str {
         &self.section_id
     }
 
+    #[inline]
     pub fn vehicle(&self) -> &Vehicle {
         &self.vehicle
     }
 
+    #[inline]
     pub fn length_m(&self) -> f64 {
         self.length_m
     }
 
     /// Number of distance steps from departure to the stopping point.
+    #[inline]
     pub fn n_steps(&self) -> u32 {
         self.steps.len() as u32
     }
 
     /// The scheduled running time the reward uses (s).
+    #[inline]
     pub fn scheduled_time_s(&self) -> f64 {
         self.scheduled_time_s
     }
 
+    #[inline]
     pub fn speed_floor_mps(&self) -> f64 {
         self.floor_mps
     }
 
     /// The creep speed (m/s): a step ending moving at or below it is nearly at rest.
+    #[inline]
     pub fn creep_speed_mps(&self) -> f64 {
         self.creep_mps
     }
@@ -389,22 +397,26 @@ impl TrainEnv {
     }
 
     /// Start (m) and length (m) of step `k`.
+    #[inline]
     pub fn step_span(&self, k: u32) -> (f64, f64) {
         let g = &self.steps[k as usize];
         (g.x0_m, g.dx_m)
     }
 
     /// Lowest static limit (m/s) over step `k`.
+    #[inline]
     pub fn step_limit_mps(&self, k: u32) -> f64 {
         self.steps[k as usize].min_limit_mps
     }
 
     /// Gravity plus curve acceleration (m/s^2) averaged over step `k`.
+    #[inline]
     pub fn step_track_accel_mps2(&self, k: u32) -> f64 {
         self.steps[k as usize].track_accel_mps2
     }
 
     /// At rest at the departure platform.
+    #[inline]
     pub fn initial_state(&self) -> EnvState {
         EnvState {
             step: 0,
@@ -430,6 +442,7 @@ impl TrainEnv {
     }
 
     /// One step from `state` holding `action` over the step's distance.
+    #[inline]
     pub fn transition(&self, state: &EnvState, action: f64) -> Result<Step, EnvError> {
         if !(-1.0..=1.0).contains(&action) {
             return Err(EnvError::InvalidAction(action));
@@ -618,7 +631,7 @@ impl TrainEnv {
 
 /// The scheduled time for the reward: `Auto` keeps the published time when the vehicle can make it
 /// and otherwise falls back to the recorded alternative (up-7: 105.129 s -> 138.319 s).
-pub fn resolve_schedule(
+pub(crate) fn resolve_schedule(
     section: &Section,
     vehicle: &Vehicle,
     choice: ScheduleChoice,
@@ -678,7 +691,7 @@ fn step_table(section: &Section, dx: f64) -> (Vec<StepGeometry>, Vec<LimitPiece>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::line::Line;
+    use crate::line::Line;
 
     fn env(id: &str) -> TrainEnv {
         let line = Line::shipped();

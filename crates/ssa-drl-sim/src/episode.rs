@@ -1,7 +1,7 @@
 //! Running an episode: drive a [`TrainEnv`] from its initial state with any action source and
 //! keep every step plus the episode's totals (what tables and Parquet rows are made of).
 
-use crate::sim::env::{EnvError, EnvState, Step, TrainEnv};
+use crate::env::{EnvError, EnvState, Step, TrainEnv};
 
 /// One recorded step: the state it started from and what it did.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,15 +41,18 @@ pub struct EpisodeSummary {
 
 impl EpisodeSummary {
     /// Stopped at the station within the scheduled time plus [`SCHEDULE_MARGIN_S`].
+    #[inline]
     pub fn schedule_met(&self, scheduled_time_s: f64) -> bool {
         self.stopped && self.running_time_s <= scheduled_time_s + SCHEDULE_MARGIN_S
     }
 
     /// Energy drawn minus energy fed back (kWh).
+    #[inline]
     pub fn energy_net_kwh(&self) -> f64 {
         self.energy_traction_kwh - self.energy_regen_kwh
     }
 
+    #[inline]
     pub fn add(&mut self, step: &Step) {
         self.steps += 1;
         self.return_ += step.reward.total;
@@ -102,8 +105,8 @@ pub fn run_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::env::EnvConfig;
-    use crate::sim::line::Line;
+    use crate::env::EnvConfig;
+    use crate::line::Line;
 
     #[test]
     fn the_reward_terms_add_up_to_the_return() {

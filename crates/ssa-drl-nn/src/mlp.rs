@@ -2,15 +2,15 @@
 //! activation, batched forward with a reusable cache, backward to parameter and input gradients.
 //!
 //! Layout: a batch is a row-major `batch x features` matrix; `W` is `inputs x outputs`, so a
-//! layer is one matrix multiply ([`super::gemm`]: AVX-512 or AVX2 kernels with the bias and ReLU
-//! fused into the store, `matrixmultiply` elsewhere; single-threaded, hence deterministic). Backward per
+//! layer is one matrix multiply ([`crate::kernels`]: AVX-512 or AVX2 kernels with the bias and
+//! ReLU fused into the store, `matrixmultiply` elsewhere; single-threaded, hence deterministic). Backward per
 //! layer, with `dA` the gradient of the loss with respect to the layer's output after its
 //! activation: `dZ = dA * act'(A)`, `dW = X^T dZ`, `db = sum_rows dZ`, `dX = dZ W^T` (the ReLU
 //! derivative of the layer below fused into the store of `dX`).
 
 use ndarray::{Array1, Array2, ArrayView2};
 
-use super::gemm::{gemm, Epilogue};
+use crate::kernels::{gemm, vec_mat_acc, Epilogue};
 use rand_core::Rng;
 
 /// Activation after a layer.
@@ -97,7 +97,7 @@ impl Dense {
     }
 
     /// PyTorch's `nn.Linear` default: W and b uniform in +-1/sqrt(inputs).
-    pub fn init(inputs: usize, outputs: usize, rng: &mut impl Rng) -> Dense {
+    pub(crate) fn init(inputs: usize, outputs: usize, rng: &mut impl Rng) -> Dense {
         let bound = 1.0 / (inputs as f32).sqrt();
         let mut d = Dense::zeros(inputs, outputs);
         for x in d.w.iter_mut().chain(d.b.iter_mut()) {
@@ -126,7 +126,7 @@ pub struct MlpGrads {
 }
 
 impl MlpGrads {
-    /// Parameter tensors as flat slices, in the order of [`Mlp::params_mut`].
+    /// Parameter tensors as flat slices, in the order of [`Mlp::tensors`].
     pub fn tensors(&self) -> impl Iterator<Item = &[f32]> {
         self.layers.iter().flat_map(|d| {
             [
@@ -176,7 +176,7 @@ impl MlpCache {
 
     /// The input buffer (`batch x input`), for callers that assemble inputs in place (a critic's
     /// `[s, a]`); follow with [`Mlp::forward_prepared`].
-    pub fn input_mut(&mut self, spec: &MlpSpec, batch: usize) -> &mut Array2<f32> {
+    pub(crate) fn input_mut(&mut self, spec: &MlpSpec, batch: usize) -> &mut Array2<f32> {
         self.shape_for(spec, batch);
         &mut self.acts[0]
     }
@@ -238,7 +238,7 @@ impl Mlp {
     }
 
     /// Mutable parameter tensors in the order of [`Mlp::tensors`].
-    pub fn params_mut(&mut self) -> impl Iterator<Item = &mut [f32]> {
+    pub(crate) fn params_mut(&mut self) -> impl Iterator<Item = &mut [f32]> {
         self.layers.iter_mut().flat_map(|d| {
             [
                 d.w.as_slice_mut().expect("standard layout"),
@@ -264,7 +264,7 @@ impl Mlp {
     }
 
     /// Batched forward of the input already written into `cache.input_mut`.
-    pub fn forward_prepared(&self, cache: &mut MlpCache) {
+    pub(crate) fn forward_prepared(&self, cache: &mut MlpCache) {
         for (i, layer) in self.layers.iter().enumerate() {
             let (before, after) = cache.acts.split_at_mut(i + 1);
             let x = &before[i];
@@ -372,214 +372,10 @@ fn column_sums(m: ArrayView2<f32>, out: &mut Array1<f32>) {
     }
 }
 
-/// `y += x W` for a row vector `x` and row-major `W` (`x.len() x outputs`), as a sum of scaled
-/// rows (no reductions, so vector width does not change the result). With AVX-512F or AVX2 + FMA
-/// every output is one FMA chain over the inputs in order (the same bits on both); the portable
-/// loop rounds the product and the sum apart.
-fn vec_mat_acc(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked above).
-            unsafe { vec_mat_acc_avx512(x, w, outputs, y) };
-            return;
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU supports AVX2 and FMA (checked above).
-            unsafe { vec_mat_acc_avx2(x, w, outputs, y) };
-            return;
-        }
-    }
-    vec_mat_acc_generic(x, w, outputs, y);
-}
-
-/// Accumulators of [`vec_mat_acc_avx2`]: with the broadcast input and a weight vector they fit
-/// the 16 ymm registers without spilling.
-#[cfg(target_arch = "x86_64")]
-const AVX2_BLOCK: usize = 12;
-
-/// AVX2 + FMA `y += x W`, [`vec_mat_acc_avx512`] with 8-lane vectors: up to `8 AVX2_BLOCK`
-/// outputs at a time in registers over all of `x`, zero inputs skipped, each output one FMA chain
-/// over the inputs in order.
-///
-/// # Safety
-/// The CPU must support AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn vec_mat_acc_avx2(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
-    assert!(
-        w.len() >= x.len() * outputs && y.len() >= outputs,
-        "vec_mat_acc shapes"
-    );
-    let mut j0 = 0;
-    while outputs - j0 >= 8 * AVX2_BLOCK {
-        vec_mat_block_avx2::<AVX2_BLOCK>(x, w, outputs, j0, y, 8);
-        j0 += 8 * AVX2_BLOCK;
-    }
-    let rest = outputs - j0;
-    if rest == 0 {
-        return;
-    }
-    let last = match rest % 8 {
-        0 => 8,
-        r => r,
-    };
-    macro_rules! dispatch {
-        ($($v:literal)*) => {
-            match rest.div_ceil(8) {
-                $($v => vec_mat_block_avx2::<$v>(x, w, outputs, j0, y, last),)*
-                _ => unreachable!("fewer than 8 AVX2_BLOCK outputs remain"),
-            }
-        };
-    }
-    dispatch!(1 2 3 4 5 6 7 8 9 10 11);
-}
-
-/// Outputs `j0 .. j0 + 8 V` (the last vector's first `last` lanes) of `y += x W`.
-///
-/// # Safety
-/// AVX2 and FMA; `1 <= last <= 8`, `j0 + 8 (V - 1) + last <= outputs <= y.len()` and `w` holds
-/// `x.len()` rows of `outputs`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[inline]
-unsafe fn vec_mat_block_avx2<const V: usize>(
-    x: &[f32],
-    w: &[f32],
-    outputs: usize,
-    j0: usize,
-    y: &mut [f32],
-    last: usize,
-) {
-    use std::arch::x86_64::*;
-    let index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-    let tail = _mm256_cmpgt_epi32(_mm256_set1_epi32(last as i32), index);
-    let masked = |v: usize| v == V - 1 && last < 8;
-    let out = y.as_mut_ptr().add(j0);
-    let mut acc = [_mm256_setzero_ps(); V];
-    for (v, acc) in acc.iter_mut().enumerate() {
-        *acc = if masked(v) {
-            _mm256_maskload_ps(out.add(8 * v), tail)
-        } else {
-            _mm256_loadu_ps(out.add(8 * v))
-        };
-    }
-    for (i, &xi) in x.iter().enumerate() {
-        if xi == 0.0 {
-            continue;
-        }
-        let xv = _mm256_set1_ps(xi);
-        let row = w.as_ptr().add(i * outputs + j0);
-        for (v, acc) in acc.iter_mut().enumerate() {
-            let wv = if masked(v) {
-                _mm256_maskload_ps(row.add(8 * v), tail)
-            } else {
-                _mm256_loadu_ps(row.add(8 * v))
-            };
-            *acc = _mm256_fmadd_ps(xv, wv, *acc);
-        }
-    }
-    for (v, acc) in acc.iter().enumerate() {
-        if masked(v) {
-            _mm256_maskstore_ps(out.add(8 * v), tail, *acc);
-        } else {
-            _mm256_storeu_ps(out.add(8 * v), *acc);
-        }
-    }
-}
-
-/// AVX-512 `y += x W`: up to 256 outputs at a time held in 16 accumulators over all of `x`, so
-/// `y` is read and written once per block instead of once per input; inputs that are exactly zero
-/// (ReLU outputs, about half of a hidden layer) are skipped, which changes nothing for finite
-/// weights. Each output is one FMA chain over the inputs in order (deterministic).
-///
-/// # Safety
-/// The CPU must support AVX-512F.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn vec_mat_acc_avx512(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
-    assert!(
-        w.len() >= x.len() * outputs && y.len() >= outputs,
-        "vec_mat_acc shapes"
-    );
-    const FULL: usize = 16;
-    let mut j0 = 0;
-    while outputs - j0 >= 16 * FULL {
-        vec_mat_block::<FULL>(x, w, outputs, j0, y, 0xFFFF);
-        j0 += 16 * FULL;
-    }
-    let rest = outputs - j0;
-    if rest == 0 {
-        return;
-    }
-    let last = match rest % 16 {
-        0 => 0xFFFF,
-        r => ((1u32 << r) - 1) as u16,
-    };
-    macro_rules! dispatch {
-        ($($v:literal)*) => {
-            match rest.div_ceil(16) {
-                $($v => vec_mat_block::<$v>(x, w, outputs, j0, y, last),)*
-                _ => unreachable!("fewer than 256 outputs remain"),
-            }
-        };
-    }
-    dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
-}
-
-/// Outputs `j0 .. j0 + 16 V` (the last vector masked by `last`) of `y += x W`.
-///
-/// # Safety
-/// AVX-512F; `last` is non-zero, `j0 + 16 (V - 1) + (lanes of last) <= outputs <= y.len()` and
-/// `w` holds `x.len()` rows of `outputs`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-unsafe fn vec_mat_block<const V: usize>(
-    x: &[f32],
-    w: &[f32],
-    outputs: usize,
-    j0: usize,
-    y: &mut [f32],
-    last: u16,
-) {
-    use std::arch::x86_64::*;
-    let mask = |v: usize| if v == V - 1 { last } else { 0xFFFF };
-    let out = y.as_mut_ptr().add(j0);
-    let mut acc = [_mm512_setzero_ps(); V];
-    for (v, acc) in acc.iter_mut().enumerate() {
-        *acc = _mm512_maskz_loadu_ps(mask(v), out.add(16 * v));
-    }
-    for (i, &xi) in x.iter().enumerate() {
-        if xi == 0.0 {
-            continue;
-        }
-        let xv = _mm512_set1_ps(xi);
-        let row = w.as_ptr().add(i * outputs + j0);
-        for (v, acc) in acc.iter_mut().enumerate() {
-            let wv = _mm512_maskz_loadu_ps(mask(v), row.add(16 * v));
-            *acc = _mm512_fmadd_ps(xv, wv, *acc);
-        }
-    }
-    for (v, acc) in acc.iter().enumerate() {
-        _mm512_mask_storeu_ps(out.add(16 * v), mask(v), *acc);
-    }
-}
-
-#[inline(always)]
-fn vec_mat_acc_generic(x: &[f32], w: &[f32], outputs: usize, y: &mut [f32]) {
-    for (xi, row) in x.iter().zip(w.chunks_exact(outputs)) {
-        for (yj, wij) in y.iter_mut().zip(row) {
-            *yj += xi * wij;
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::loss::mse;
+    use crate::loss::mse;
     use rand_chacha::ChaCha8Rng;
     use rand_core::SeedableRng;
 
@@ -705,40 +501,6 @@ mod tests {
             let one = a.forward_one(x.row(r).as_slice().unwrap(), &mut scratch);
             for c in 0..2 {
                 assert!((one[c] - y[[r, c]]).abs() < 1e-5, "{r},{c}");
-            }
-        }
-    }
-
-    /// With AVX-512F or AVX2 + FMA, every output of the batch-1 product is one FMA chain from
-    /// the bias over the non-zero inputs in order (so both instruction sets give the same bits),
-    /// for widths with full blocks, ragged tails and zero inputs.
-    #[test]
-    fn batch_one_product_is_one_fma_chain_per_output_on_simd_cpus() {
-        #[cfg(target_arch = "x86_64")]
-        {
-            let simd = std::arch::is_x86_feature_detected!("avx512f")
-                || (std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma"));
-            if !simd {
-                return;
-            }
-            for (inputs, outputs) in [(3, 256), (256, 256), (17, 300), (40, 5), (9, 97)] {
-                let mut x = batch(1, inputs, 1).into_raw_vec_and_offset().0;
-                for v in x.iter_mut().step_by(3) {
-                    *v = 0.0;
-                }
-                let w = batch(inputs, outputs, 2).into_raw_vec_and_offset().0;
-                let bias = batch(1, outputs, 3).into_raw_vec_and_offset().0;
-                let mut y = bias.clone();
-                vec_mat_acc(&x, &w, outputs, &mut y);
-                for (j, &got) in y.iter().enumerate() {
-                    let chain = x
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, &xi)| xi != 0.0)
-                        .fold(bias[j], |s, (i, &xi)| xi.mul_add(w[i * outputs + j], s));
-                    assert_eq!(got.to_bits(), chain.to_bits(), "{inputs}x{outputs} [{j}]");
-                }
             }
         }
     }

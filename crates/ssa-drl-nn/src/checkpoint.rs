@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use safetensors::tensor::Dtype;
 use safetensors::SafeTensors;
 
-use super::{Activation, Adam, Mlp, MlpSpec};
+use crate::{Activation, Adam, Mlp, MlpSpec};
 
 /// An in-memory checkpoint: tensors by name and metadata.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -225,7 +225,7 @@ impl TensorStore {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::{Activation, AdamConfig, MlpSpec};
+    use crate::{Activation, AdamConfig, MlpSpec};
     use rand_chacha::ChaCha8Rng;
     use rand_core::SeedableRng;
 

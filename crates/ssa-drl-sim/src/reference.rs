@@ -6,11 +6,11 @@
 //! environment's `dx`, so it is the physics' bound rather than the discretised MDP's. The same
 //! backward braking integration gives [`BrakingEnvelope`], the curve fixed policies track.
 
-use crate::sim::line::Section;
-use crate::sim::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicle};
+use crate::line::Section;
+use crate::vehicle::{curve_acceleration_mps2, gradient_acceleration_mps2, Vehicle};
 
 /// Grid spacing (m) of the reference integrations.
-pub const DEFAULT_GRID_M: f64 = 0.5;
+pub(crate) const DEFAULT_GRID_M: f64 = 0.5;
 
 /// A speed profile on a uniform distance grid: `speeds_mps[i]` at `i * grid_m` (the last point is
 /// the stopping point).
@@ -37,6 +37,7 @@ impl SpeedProfile {
     }
 
     /// Speed (m/s) at `x_m`, linear in v^2 between grid points (constant acceleration).
+    #[inline]
     pub fn speed_at(&self, x_m: f64) -> f64 {
         let pos = (x_m / self.grid_m).max(0.0);
         let i = (pos.floor() as usize).min(self.speeds_mps.len() - 1);
@@ -130,7 +131,11 @@ fn braking_curve(vehicle: &Vehicle, grid: &Grid, braking_share: f64) -> Vec<f64>
 }
 
 /// The fastest profile: full traction (held at the limit) until the latest full braking.
-pub fn minimum_time_profile(section: &Section, vehicle: &Vehicle, grid_m: f64) -> SpeedProfile {
+pub(crate) fn minimum_time_profile(
+    section: &Section,
+    vehicle: &Vehicle,
+    grid_m: f64,
+) -> SpeedProfile {
     let grid = Grid::new(section, grid_m);
     let brake = braking_curve(vehicle, &grid, 1.0);
     let n = grid.positions.len() - 1;
@@ -167,6 +172,7 @@ impl BrakingEnvelope {
 
     /// Highest constant acceleration (m/s^2) over `[x0, x0 + dx]` starting at `v0` that stays at
     /// least `margin_mps` under the envelope at every grid point of the step and at its end.
+    #[inline]
     pub fn max_accel_over(&self, x0_m: f64, dx_m: f64, v0_mps: f64, margin_mps: f64) -> f64 {
         let h = self.profile.grid_m;
         let speeds = &self.profile.speeds_mps;
@@ -223,7 +229,7 @@ pub fn schedule_check(section: &Section, vehicle: &Vehicle) -> ScheduleCheck {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::line::Line;
+    use crate::line::Line;
 
     #[test]
     fn up7_published_time_is_infeasible_and_the_alternative_is_used() {

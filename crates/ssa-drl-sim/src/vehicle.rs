@@ -8,12 +8,12 @@
 
 use serde::Deserialize;
 
-use crate::sim::units::{kmh_to_mps, mps_to_kmh, GRAVITY_MPS2, KJ_PER_KWH};
+use crate::units::{kmh_to_mps, mps_to_kmh, GRAVITY_MPS2, KJ_PER_KWH};
 
 /// `[vehicle]` exactly as written in the line file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawVehicle {
+pub(crate) struct RawVehicle {
     pub name: String,
     pub mass_t: f64,
     pub max_acceleration_mps2: f64,
@@ -53,7 +53,10 @@ pub struct Vehicle {
 
 impl Vehicle {
     /// Checks a raw `[vehicle]` table; `err(key, problem)` builds the error naming the file.
-    pub fn validate<E>(raw: RawVehicle, err: impl Fn(&str, String) -> E) -> Result<Vehicle, E> {
+    pub(crate) fn validate<E>(
+        raw: RawVehicle,
+        err: impl Fn(&str, String) -> E,
+    ) -> Result<Vehicle, E> {
         let positive = [
             ("mass_t", raw.mass_t),
             ("max_acceleration_mps2", raw.max_acceleration_mps2),
@@ -168,26 +171,31 @@ impl Vehicle {
         Ok(())
     }
 
+    #[inline]
     pub fn name(&self) -> &str {
         &self.raw.name
     }
 
     /// Train mass (t). A force in kN divided by the mass in t is an acceleration in m/s^2.
+    #[inline]
     pub fn mass_t(&self) -> f64 {
         self.raw.mass_t
     }
 
     /// Bound on the train's resulting acceleration (m/s^2, positive).
+    #[inline]
     pub fn max_acceleration_mps2(&self) -> f64 {
         self.raw.max_acceleration_mps2
     }
 
     /// Bound on the train's resulting deceleration (m/s^2, positive).
+    #[inline]
     pub fn max_deceleration_mps2(&self) -> f64 {
         self.raw.max_deceleration_mps2
     }
 
     /// Highest speed any line may allow (m/s).
+    #[inline]
     pub fn max_line_speed_mps(&self) -> f64 {
         kmh_to_mps(self.raw.max_line_speed_kmh)
     }
@@ -207,7 +215,7 @@ impl Vehicle {
     /// Maximum electric braking force F_b(v) (kN, positive) at speed `v_mps`: the published curve,
     /// which fades linearly to 0 below `braking_linear_until_kmh`.
     #[inline]
-    pub fn electric_braking_kn(&self, v_mps: f64) -> f64 {
+    pub(crate) fn electric_braking_kn(&self, v_mps: f64) -> f64 {
         let v = mps_to_kmh(v_mps);
         if v <= self.raw.braking_linear_until_kmh {
             self.raw.braking_linear_kn_per_kmh * v
@@ -236,6 +244,7 @@ impl Vehicle {
     /// exact rather than sampled. The shield's envelope uses it as the braking capability the
     /// train can always count on below `v_max_mps` (the curve jumps up above 100 km/h and falls
     /// again towards the line speed, so neither end of the range is the minimum in general).
+    #[inline]
     pub fn min_braking_kn(&self, v_max_mps: f64) -> f64 {
         let r = &self.raw;
         let v_max = mps_to_kmh(v_max_mps.max(0.0));
@@ -264,7 +273,7 @@ impl Vehicle {
 
     /// Motor efficiency eta1(v) in (0, 1].
     #[inline]
-    pub fn motor_efficiency(&self, v_mps: f64) -> f64 {
+    pub(crate) fn motor_efficiency(&self, v_mps: f64) -> f64 {
         let v = mps_to_kmh(v_mps);
         if v <= self.raw.motor_eta_until_kmh {
             let [a, b, c] = self.raw.motor_eta_exp;
@@ -278,7 +287,7 @@ impl Vehicle {
     /// `regen_eta_speed_offset_mps` as the research group does (low-speed braking is pneumatic in
     /// reality but the model treats all braking as electric).
     #[inline]
-    pub fn regen_efficiency(&self, v_mps: f64) -> f64 {
+    pub(crate) fn regen_efficiency(&self, v_mps: f64) -> f64 {
         if mps_to_kmh(v_mps) <= self.raw.regen_eta_until_kmh {
             let [a, b, c] = self.raw.regen_eta_exp;
             let v_eff_kmh = mps_to_kmh(v_mps + self.raw.regen_eta_speed_offset_mps);
@@ -291,7 +300,7 @@ impl Vehicle {
     /// Energy drawn from the line (kWh) to exert `force_kn` of traction over `distance_m` at speed
     /// `v_mps`: F * d / 3600 / (eta1 eta2 eta3 eta4).
     #[inline]
-    pub fn traction_energy_kwh(&self, force_kn: f64, distance_m: f64, v_mps: f64) -> f64 {
+    pub(crate) fn traction_energy_kwh(&self, force_kn: f64, distance_m: f64, v_mps: f64) -> f64 {
         force_kn * distance_m / KJ_PER_KWH / (self.motor_efficiency(v_mps) * self.eta_chain)
     }
 
@@ -299,7 +308,7 @@ impl Vehicle {
     /// speed `v_mps`: F * d / 3600 * (eta1b eta2 eta3 eta4). The research group's code divides by
     /// the efficiencies here too; multiplying is the physical direction (documented in the data).
     #[inline]
-    pub fn regen_energy_kwh(&self, force_kn: f64, distance_m: f64, v_mps: f64) -> f64 {
+    pub(crate) fn regen_energy_kwh(&self, force_kn: f64, distance_m: f64, v_mps: f64) -> f64 {
         force_kn * distance_m / KJ_PER_KWH * self.regen_efficiency(v_mps) * self.eta_chain
     }
 }
@@ -307,14 +316,14 @@ impl Vehicle {
 /// Gravity's contribution to the acceleration (m/s^2) on a gradient in permille (positive uphill
 /// slows the train): -9.8 * g / 1000.
 #[inline]
-pub fn gradient_acceleration_mps2(gradient_permille: f64) -> f64 {
+pub(crate) fn gradient_acceleration_mps2(gradient_permille: f64) -> f64 {
     -GRAVITY_MPS2 * gradient_permille / 1000.0
 }
 
 /// Curve resistance as an acceleration (m/s^2): 600 / R N/kN, i.e. -9.8 * 0.6 / R; a radius of 0
 /// means straight track.
 #[inline]
-pub fn curve_acceleration_mps2(radius_m: f64) -> f64 {
+pub(crate) fn curve_acceleration_mps2(radius_m: f64) -> f64 {
     if radius_m == 0.0 {
         0.0
     } else {
@@ -332,10 +341,10 @@ fn require_finite<E>(key: &str, value: f64, err: &impl Fn(&str, String) -> E) ->
 
 #[cfg(test)]
 mod tests {
-    use crate::sim::line::Line;
-    use crate::sim::units::kmh_to_mps;
+    use crate::line::Line;
+    use crate::units::kmh_to_mps;
 
-    fn vehicle() -> crate::sim::vehicle::Vehicle {
+    fn vehicle() -> crate::vehicle::Vehicle {
         Line::shipped().vehicle().clone()
     }
 

@@ -13,8 +13,8 @@ use std::fmt::Debug;
 
 use ndarray::{Array2, ArrayView2};
 
-use super::adam::{soft_update, Adam, AdamConfig};
-use super::mlp::{Mlp, MlpCache, MlpGrads, MlpSpec};
+use crate::adam::{soft_update, Adam, AdamConfig};
+use crate::mlp::{Mlp, MlpCache, MlpGrads, MlpSpec};
 
 /// A multilayer perceptron with batched forward and backward, Adam and soft updates.
 pub trait Network: Clone + Debug + Sized {
@@ -60,8 +60,8 @@ pub trait Network: Clone + Debug + Sized {
     /// The input gradient of the last `backward(.., want_input_grad = true)` on `cache`.
     fn input_grad(cache: &Self::Cache) -> ArrayView2<'_, f32>;
 
-    /// Runs `f` with a cache of this backend for a batched forward that the [`crate::agents::Agent`]
-    /// trait hands an ndarray [`MlpCache`] (a searching-tree level): ndarray reuses that cache,
+    /// Runs `f` with a cache of this backend for a batched forward that the agents' `Agent` trait
+    /// hands an ndarray [`MlpCache`] (a searching-tree level): ndarray reuses that cache,
     /// other backends start a fresh one of their own.
     fn with_agent_cache<R>(cache: &mut MlpCache, f: impl FnOnce(&mut Self::Cache) -> R) -> R;
 
