@@ -6,18 +6,18 @@
 //! training (the key of the basic cell that trains it, without execution episodes: same RNG seed,
 //! budgets, settings). They deploy, in this order, the one this process already holds, the basic
 //! cell's saved model, the one a deploying cell trained and kept under `_models/`, or train it
-//! here (once per process) and keep it there; every cell restores a fresh agent from it, so a
-//! cell's rows do not depend on where the actor came from or on `--jobs`.
+//! here (once per process, [`super::actor_cache`]) and keep it there; every cell restores a fresh
+//! agent from it, so a cell's rows do not depend on where the actor came from or on `--jobs`.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::Arc;
 use std::time::Instant;
 
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 
+use super::actor_cache::{self, training_config, TrainedActor};
 use super::{
     add_supervision, push_result, ssa_error, CellContext, CellRunner, CellTables, Phase,
     RunnerError, TimingRow,
@@ -28,14 +28,13 @@ use crate::baselines::optimal::{
     CostToGo, Feedback, Objective, OnTimeFeedback, OnTimePrice, OptimalConfig, OptimalError,
     Solver, TimeLimit,
 };
-use crate::nn::checkpoint::TensorStore;
-use crate::nn::{Activation, Mlp, MlpSpec};
+use crate::nn::{Activation, MlpSpec};
 use crate::pipeline::cell::{Cell, CellConfig};
 use crate::pipeline::saved_model::{
     training_cell, SavedModel, TrainedModel, MODELS_DIR, MODEL_FILE,
 };
 use crate::pipeline::sections::CellHyper;
-use crate::pipeline::vocabulary::{Algo, Experiment, ExperimentConfig, Variant};
+use crate::pipeline::vocabulary::{Algo, Variant};
 use crate::shield::Shield;
 use crate::sim::env::{EnvState, TrainEnv};
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
@@ -362,74 +361,37 @@ impl CellRunner for LearnedRunner {
     }
 }
 
-/// A trained actor, as every cell that deploys it restores it.
-struct TrainedActor {
-    /// The seed the agent was created with (its exploration and sampling RNG).
-    agent_seed: u64,
-    checkpoint: TensorStore,
-    /// mu-hat where it was the deployed policy.
-    mu_hat: Option<Mlp>,
-    config: SsaConfig,
-}
-
-type Slot = Arc<Mutex<Option<Arc<TrainedActor>>>>;
-
-/// Trained actors of this process by content key.
-fn actors() -> &'static Mutex<HashMap<String, Slot>> {
-    static ACTORS: OnceLock<Mutex<HashMap<String, Slot>>> = OnceLock::new();
-    ACTORS.get_or_init(|| Mutex::new(HashMap::new()))
-}
-
-/// The basic cell whose training an actor on `section` reproduces.
-fn training_config(config: &CellConfig, section: &str) -> CellConfig {
-    CellConfig {
-        experiment: Experiment::Basic,
-        section: section.to_string(),
-        execution_episodes: 0,
-        params: ExperimentConfig::default(),
-        ..config.clone()
-    }
-}
-
-/// The actor of the cell's algorithm and variant trained on `section`, trained here unless this
-/// process already has it (a cell that needs an actor being trained waits for it).
+/// The actor of the cell's algorithm and variant trained on `section`: the one this process
+/// holds ([`actor_cache`]), else the source's saved model, else trained here.
 fn trained_actor(
     ctx: &CellContext,
     algo: Algo,
     section: &str,
 ) -> Result<Arc<TrainedActor>, RunnerError> {
     let config = training_config(ctx.config, section);
-    let slot = {
-        let mut map = actors().lock().unwrap_or_else(|e| e.into_inner());
-        Arc::clone(map.entry(Cell::new(config.clone()).key).or_default())
-    };
-    let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(actor) = slot.as_ref() {
-        return Ok(Arc::clone(actor));
-    }
-    let source = ctx
-        .line
-        .section(section)
-        .map_err(|e| RunnerError::Failed(e.to_string()))?;
-    let env = TrainEnv::new(source, ctx.vehicle, &config.env)?;
-    let train_ctx = CellContext {
-        config: &config,
-        section: source,
-        vehicle: ctx.vehicle,
-        env: &env,
-        line: ctx.line,
-        results: ctx.results,
-        stop: ctx.stop,
-        progress: ctx.progress,
-    };
     let training = Cell::new(config.clone());
-    let actor = match saved_source(ctx.results, &training, &ssa_config(&train_ctx))? {
-        Some(actor) => actor,
-        None => train_source(&train_ctx, algo, training)?,
-    };
-    let actor = Arc::new(actor);
-    *slot = Some(Arc::clone(&actor));
-    Ok(actor)
+    let key = training.key.clone();
+    actor_cache::get_or_make(&key, || {
+        let source = ctx
+            .line
+            .section(section)
+            .map_err(|e| RunnerError::Failed(e.to_string()))?;
+        let env = TrainEnv::new(source, ctx.vehicle, &config.env)?;
+        let train_ctx = CellContext {
+            config: &config,
+            section: source,
+            vehicle: ctx.vehicle,
+            env: &env,
+            line: ctx.line,
+            results: ctx.results,
+            stop: ctx.stop,
+            progress: ctx.progress,
+        };
+        match saved_source(ctx.results, &training, &ssa_config(&train_ctx))? {
+            Some(actor) => Ok(actor),
+            None => train_source(&train_ctx, algo, training),
+        }
+    })
 }
 
 /// Where a trained source may already be: the model of the basic cell that trains it, else the

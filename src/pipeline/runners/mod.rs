@@ -4,7 +4,7 @@
 //! - [`fixed`]: fixed policies; [`optimal`]: the optimal-control DP;
 //! - [`learned`]: SAC or DDPG through Algorithm 2 (basic and ablation cells: an ablation cell is a
 //!   basic `ssa` cell whose `learner` sets mu-hat's layers), and the trained actors the
-//!   execution-only kinds restore;
+//!   execution-only kinds restore, held once per process by [`actor_cache`];
 //! - [`transfer`], [`robustness`]: a trained actor executed on another section, or disturbed.
 //!
 //! A runner gets the resolved cell (config, section, vehicle, the environment built from the
@@ -12,6 +12,7 @@
 //! cell's tables as rows. It writes nothing: the pipeline turns the rows into Parquet
 //! ([`super::tables`]). A new algorithm joins by adding a runner and one arm to [`runner_for`].
 
+mod actor_cache;
 mod fixed;
 mod learned;
 mod optimal;
