@@ -183,6 +183,7 @@ const PIPELINE_LAYERS: &[&str] = &[
     "publish",
     "export",
     "run",
+    "report",
 ];
 
 /// The identifiers a path prefix reaches in `code`: `prefix::name` and `prefix::{a, b::c}`.

@@ -77,7 +77,7 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
         println!("costs per step of {} kinds -> {file}", costs.costs.len());
     }
     let costs = measured.or(&StepCosts::shipped());
-    let p = super::reproduce::projection(&plan, &results, rerun, shard, &costs, jobs)?;
+    let p = ssa_drl::pipeline::run::projection(&plan, &results, rerun, shard, &costs, jobs)?;
     println!(
         "projected: {:.2} CPU h, {:.2} h wall at {jobs} workers (costs per step: {})",
         p.cpu_s / 3600.0,
@@ -85,7 +85,7 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
         costs.measured_on
     );
     if !p.unknown.is_empty() {
-        println!("note: {}", super::reproduce::unknown_note(&p));
+        println!("note: {}", p.unknown_note());
     }
     let complete = runs == 0 && !skipped_failed;
     Ok(if args.check && !complete {

@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 
-use ssa_drl::pipeline::cost::{project, Projection, StepCosts};
+use ssa_drl::pipeline::cost::{Projection, StepCosts};
 use ssa_drl::pipeline::reproduce::{claim, Profile};
-use ssa_drl::pipeline::run::decisions;
+use ssa_drl::pipeline::run::projection;
 use ssa_drl::pipeline::{run_plan, Plan, Rerun, RunOptions, Shard};
 
 use super::run::{drain_at, jobs_or_cores, print_failures, stop_on_ctrl_c, Tally};
@@ -170,7 +170,7 @@ fn print_projections(
         let p = projection(plan, results, rerun, shard, costs, jobs)?;
         print_row(&plan.name, &p);
         if !p.unknown.is_empty() {
-            println!("  note: {}", unknown_note(&p));
+            println!("  note: {}", p.unknown_note());
         }
         total.cells += p.cells;
         total.done += p.done;
@@ -193,29 +193,4 @@ fn print_row(name: &str, p: &Projection) {
         p.cpu_s / 3600.0,
         p.wall_s / 3600.0
     );
-}
-
-/// The projected cost of what `run` would do with `plan` now.
-pub fn projection(
-    plan: &Plan,
-    results: &Path,
-    rerun: Rerun,
-    shard: Shard,
-    costs: &StepCosts,
-    jobs: usize,
-) -> anyhow::Result<Projection> {
-    let decided: Vec<_> = decisions(plan, results, rerun)
-        .into_iter()
-        .map(|(_, d)| d)
-        .collect();
-    Ok(project(plan, &decided, |i| shard.owns(i), costs, jobs)?)
-}
-
-/// The kinds of work a projection has no cost for.
-pub fn unknown_note(p: &Projection) -> String {
-    let kinds: Vec<&str> = p.unknown.iter().map(String::as_str).collect();
-    format!(
-        "no measured cost for {}: their steps are not counted",
-        kinds.join(", ")
-    )
 }

@@ -248,6 +248,17 @@ pub struct Projection {
     pub unknown: BTreeSet<String>,
 }
 
+impl Projection {
+    /// The kinds of work it has no cost for, as a note.
+    pub fn unknown_note(&self) -> String {
+        let kinds: Vec<&str> = self.unknown.iter().map(String::as_str).collect();
+        format!(
+            "no measured cost for {}: their steps are not counted",
+            kinds.join(", ")
+        )
+    }
+}
+
 /// Projects the cells of `plan` that `decisions` would run.
 pub fn project(
     plan: &Plan,

@@ -24,6 +24,9 @@ pub enum PipelineError {
     },
     #[error(transparent)]
     Results(#[from] crate::results::ResultsError),
+    /// The report crate's own rejection (it names the file).
+    #[error(transparent)]
+    Report(#[from] ssa_drl_report::ReportError),
     #[error("{0}")]
     Run(String),
 }

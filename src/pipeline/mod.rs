@@ -10,7 +10,8 @@
 //! (`[grid.sweep]`), [`experiments`] (the kinds' own keys), [`cell`], [`spec`] (the parser),
 //! [`cost`] (what a plan still has to run, projected), [`reproduce`] (the paper's section IV as
 //! profiles of pipeline files), [`saved_model`] (a learned cell's trained model), [`runners`] (one per kind, one dispatch), [`tables`], [`publish`] (a slim copy of a
-//! results tree to commit), [`run`].
+//! results tree to commit), [`run`], [`report`] (the report crate fed with the line's references
+//! and the DP optima, one report per swept value).
 //!
 //! Naming: `*Settings` is what a user writes (serde, every key optional, the paper's defaults);
 //! `*Config` is the validated value a component is built from.
@@ -39,6 +40,8 @@ pub mod publish;
 pub mod export;
 
 pub mod run;
+
+pub mod report;
 
 pub use cell::{Cell, CellConfig, Decision, Rerun};
 pub use error::PipelineError;

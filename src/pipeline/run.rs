@@ -20,6 +20,7 @@ use super::cell::{
     decide, Cell, CellState, Decision, Rerun, Status, CODE_VERSION, RESULTS_MODEL_VERSION,
     SUCCESS_FILE,
 };
+use super::cost::{project, Projection, StepCosts};
 use super::error::PipelineError;
 use super::runners::{runner_for, CellContext, CellTables, RunnerError};
 use super::saved_model::MODEL_FILE;
@@ -139,6 +140,23 @@ pub fn decisions(plan: &Plan, results: &Path, rerun: Rerun) -> Vec<(PathBuf, Dec
             (dir, d)
         })
         .collect()
+}
+
+/// The projected cost of what [`run_plan`] would do with `plan` now: the cells `shard` owns that
+/// their decisions under `rerun` would run.
+pub fn projection(
+    plan: &Plan,
+    results: &Path,
+    rerun: Rerun,
+    shard: Shard,
+    costs: &StepCosts,
+    jobs: usize,
+) -> Result<Projection, PipelineError> {
+    let decided: Vec<Decision> = decisions(plan, results, rerun)
+        .into_iter()
+        .map(|(_, d)| d)
+        .collect();
+    project(plan, &decided, |i| shard.owns(i), costs, jobs)
 }
 
 /// Runs the plan; outcomes in plan order.
