@@ -439,6 +439,7 @@ const PIPELINE_LAYERS: &[&str] = &[
     "publish",
     "export",
     "run",
+    "report",
 ];
 
 #[test]
