@@ -10,7 +10,7 @@
 //! - [`nn`] (`ssa-drl-nn`): the networks and their SIMD kernels (knows nothing of trains or RL).
 //!
 //! The modules of this crate import only the crates above and the modules before them in this list
-//! (`tests/layers.rs` checks it):
+//! (`tests/it/layers.rs` checks it):
 //! - [`settings`]: a settings problem named by its dotted key, and the checks of written values;
 //! - [`fixtures`]: deterministic action streams and the searching tree's largest case, shared
 //!   by audits, tests and benchmarks;

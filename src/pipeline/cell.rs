@@ -10,7 +10,7 @@
 //! [`RESULTS_MODEL_VERSION`]: a changed setting, a new crate version or a change to what the
 //! code computes (the results model) reruns the cell, and nothing else does. A rebuild of the
 //! same version does not: code that changes results must bump [`RESULTS_MODEL_VERSION`], which
-//! `tests/golden.rs` enforces.
+//! `tests/it/golden.rs` enforces.
 
 use std::path::{Path, PathBuf};
 
@@ -32,7 +32,7 @@ pub const CODE_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// the searching tree, the additional actor and the baselines compute from a cell's config and
 /// seed. Bump it with any change that alters a result column (a different number, row or
 /// column in any table, wall-clock columns aside), in the same commit, together with the golden
-/// hashes (`SSA_DRL_BLESS=1 cargo test --test golden`). It goes into every cell key, every
+/// hashes (`SSA_DRL_BLESS=1 cargo test --test it golden::`). It goes into every cell key, every
 /// Parquet file's metadata (`ssa_drl.results_model_version`) and `_cell.toml`, so results of an
 /// older model are never reused: `plan` shows them as "stale: results model changed" and `run`
 /// reruns them.

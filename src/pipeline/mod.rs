@@ -5,7 +5,7 @@
 //! (`results/<pipeline>/experiment=.../algo=.../variant=.../section=.../seed=.../`).
 //!
 //! The sub-modules form layers, lowest first; each imports only the ones before it
-//! (`tests/layers.rs` checks it): [`error`], [`vocabulary`] (experiment kind, algorithm,
+//! (`tests/it/layers.rs` checks it): [`error`], [`vocabulary`] (experiment kind, algorithm,
 //! variant, experiment parameters), [`sections`] (the hyperparameter sections), [`sweep`]
 //! (`[grid.sweep]`), [`experiments`] (the kinds' own keys), [`cell`], [`spec`] (the parser),
 //! [`cost`] (what a plan still has to run, projected), [`reproduce`] (the paper's section IV as

@@ -188,7 +188,7 @@ pub struct ImitationSettings {
     /// (Algorithm 2 gives the additional network its own "if update" with no schedule; 1 = with
     /// every agent update). Its batches are whole trajectories, so on long sections these
     /// updates are most of an SSA cell's time (SSA-DDPG on up-2 at the paper's budget: 912 of
-    /// 1,282 s). Fewer cost mu-hat's quality: in `tests/ssa_evidence.rs`'s claim test (up-4,
+    /// 1,282 s). Fewer cost mu-hat's quality: in `tests/it/ssa_evidence.rs`'s claim test (up-4,
     /// down-4, seeds 1-6, `SSA_DRL_EVIDENCE_BC_EVERY`) every 2nd update raised SSA's summed
     /// execution protects from 11/13 to 19/22 (SAC) and 11/10 to 17/19 (DDPG), and every 12th
     /// (about once per episode) left mu-hat undeployed on 10 of 12 SAC cells; so the default

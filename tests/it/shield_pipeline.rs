@@ -3,7 +3,7 @@
 //! ([`pipeline_support::limit`]): SAC and DDPG, `shield` and `ssa` variants, both replacement
 //! rules, at the paper's step counts; every recorded training and execution episode.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use pipeline_support::limit::{assert_steps_under_limit, step_excess, Coverage};
 use pipeline_support::*;

@@ -4,7 +4,7 @@
 //! saved models only of the chosen cells, is incremental (publishing again a cell of an older
 //! published format), and never mixes results models.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::fs;
 use std::path::Path;

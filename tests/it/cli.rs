@@ -42,7 +42,7 @@ fn line_check_reports_up7_infeasible_and_the_alternative() {
 fn line_check_rejects_a_bad_file_with_its_name_and_key() {
     let dir = temp_dir("badline");
     let path = dir.join("broken.toml");
-    let text = include_str!("../pipelines/lines/chengdu-line17.toml").replacen(
+    let text = include_str!("../../pipelines/lines/chengdu-line17.toml").replacen(
         "[1508, 3.25], [1808, 29], [2788, 0]]",
         "[1508, 3.25], [2808, 29], [2788, 0]]",
         1,

@@ -5,7 +5,7 @@
 //! duckdb (`.ci/run` installs it); without it the test fails when `CI=true` and skips the Python
 //! part with a note otherwise.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::fs;
 use std::path::Path;

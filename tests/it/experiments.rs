@@ -3,7 +3,7 @@
 //! partitions, the noise test, the maximum step against the environment's own step count, the
 //! shield's supervision curve against the executed speeds, and `--jobs 1` vs `--jobs 2` rows.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::collections::BTreeMap;
 use std::fs;

@@ -3,7 +3,7 @@
 //! `pyarrow` and `duckdb` (`.ci/run` installs them from the Python package registry); without
 //! them the test fails when `CI=true` and is skipped with a note otherwise.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::process::Command;
 

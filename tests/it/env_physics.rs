@@ -1,7 +1,7 @@
 //! Analytic checks of the distance-stepped environment against textbook kinematics, and property
 //! tests that no action sequence breaks its invariants.
 
-mod common;
+use crate::common;
 
 use common::flat_line;
 use proptest::prelude::*;

@@ -2,7 +2,7 @@
 //! solve within a bounded number of updates. Small networks and larger learning rates keep these
 //! fast in the dev profile; the paper's settings stay the defaults. Fixed seeds, generous
 //! thresholds. Learning on the train sections, through Algorithm 2 itself, is
-//! `tests/ssa_evidence.rs`.
+//! `tests/it/ssa_evidence.rs`.
 
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};

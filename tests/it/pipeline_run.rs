@@ -2,7 +2,7 @@
 //! after SIGKILL at random points and after Ctrl-C, skipping done cells, the plan's reasons,
 //! shards, provenance metadata.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::path::Path;
 use std::process::{Command, Stdio};

@@ -6,7 +6,7 @@
 //! fixture's formulas. The notebook script (`notebooks/analysis.py`) runs against the quick
 //! results when python3 has polars and duckdb (fails when `CI=true` and they are missing).
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::fs;
 use std::path::{Path, PathBuf};

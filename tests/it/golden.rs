@@ -1,12 +1,12 @@
 //! Golden results: a short run of every algorithm and variant (SAC and DDPG x drl / shield / ssa,
 //! a fixed policy, the optimum; a few episodes, small networks, dx 100 m), pinned per cell and
-//! table by a SHA-256 of its result columns (wall-clock columns excluded) in `tests/golden.txt`.
+//! table by a SHA-256 of its result columns (wall-clock columns excluded) in `tests/it/golden.txt`.
 //!
 //! A change that alters results fails here until it is declared: bump `RESULTS_MODEL_VERSION`
 //! (`src/pipeline/cell.rs`), so stale cached cells rerun, then rewrite the golden file with
 //!
 //! ```text
-//! SSA_DRL_BLESS=1 cargo test --test golden
+//! SSA_DRL_BLESS=1 cargo test --test it golden::
 //! ```
 //!
 //! Blessing refuses to record changed hashes under an unchanged version.
@@ -18,7 +18,7 @@
 //! `[fma]` hashes, blessed on an AMD EPYC (AVX2 + FMA), pass unchanged on an Intel Xeon whose
 //! products ran on the AVX-512 kernel (2026-12-18).
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -32,8 +32,8 @@ use pipeline_support::*;
 use sha2::{Digest, Sha256};
 use ssa_drl::pipeline::cell::RESULTS_MODEL_VERSION;
 
-const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden.txt");
-const BLESS: &str = "SSA_DRL_BLESS=1 cargo test --test golden";
+const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/it/golden.txt");
+const BLESS: &str = "SSA_DRL_BLESS=1 cargo test --test it golden::";
 
 /// The pinned run: every algorithm kind and variant on one section, tiny budgets.
 const PIPELINE: &str = "experiment = \"basic\"\n\
@@ -167,7 +167,7 @@ impl Golden {
 
     fn write(&self, path: &Path) {
         let mut text = format!(
-            "# Golden result hashes of tests/golden.rs (one per cell and table, wall-clock columns\n\
+            "# Golden result hashes of tests/it/golden.rs (one per cell and table, wall-clock columns\n\
              # excluded). Written by `{BLESS}`; never edit by hand.\n\
              results_model_version = {}\n",
             self.version
@@ -253,13 +253,13 @@ fn results_match_the_golden_hashes() {
     }
     assert!(
         golden.version == RESULTS_MODEL_VERSION,
-        "RESULTS_MODEL_VERSION is {RESULTS_MODEL_VERSION} but tests/golden.txt was blessed under \
+        "RESULTS_MODEL_VERSION is {RESULTS_MODEL_VERSION} but tests/it/golden.txt was blessed under \
          {}: rewrite it with `{BLESS}`",
         golden.version
     );
     assert!(
         !recorded.is_empty(),
-        "tests/golden.txt has no hashes for the `{class}` kernel path of this CPU: record them \
+        "tests/it/golden.txt has no hashes for the `{class}` kernel path of this CPU: record them \
          with `{BLESS}` on this machine"
     );
     assert!(

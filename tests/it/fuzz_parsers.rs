@@ -19,7 +19,7 @@ use ssa_drl::pipeline::Plan;
 use ssa_drl::sim::line::Line;
 use toml::{Table, Value};
 
-const SHIPPED_LINE: &str = include_str!("../pipelines/lines/chengdu-line17.toml");
+const SHIPPED_LINE: &str = include_str!("../../pipelines/lines/chengdu-line17.toml");
 
 fn pipelines_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines")

@@ -4,7 +4,7 @@
 //! action; a truncated, edited or mismatched file, a bad state and a policy that outputs NaN are
 //! clear errors or safe refusals.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::fs;
 use std::path::{Path, PathBuf};

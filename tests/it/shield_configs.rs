@@ -74,7 +74,7 @@ fn lines() -> &'static [Line; LINES] {
 
 /// The shipped line with every positive speed limit lowered by [`LOWER_BY_KMH`].
 fn lowered_line() -> Line {
-    let shipped = include_str!("../pipelines/lines/chengdu-line17.toml");
+    let shipped = include_str!("../../pipelines/lines/chengdu-line17.toml");
     let mut doc: toml::Table = toml::from_str(shipped).unwrap();
     let sections = doc["section"].as_array_mut().unwrap();
     for s in sections.iter_mut() {

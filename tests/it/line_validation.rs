@@ -1,7 +1,7 @@
 //! Every way a line file can be wrong gets a clear error naming the file, the section, the key and
 //! the problem. Each case mutates the shipped file in one place.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -8,7 +8,7 @@
 //! By default only the paper campaign (`results/reference/paper/`) is rebuilt; set
 //! `SSA_DRL_REFERENCE_RUNS=all` (as `.ci/run` does) to rebuild every committed run.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::fs;
 use std::path::{Path, PathBuf};

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use ssa_drl::sim::line::Line;
 
-pub const SHIPPED: &str = include_str!("../../pipelines/lines/chengdu-line17.toml");
+pub const SHIPPED: &str = include_str!("../../../pipelines/lines/chengdu-line17.toml");
 
 /// The shipped file with `from` replaced by `to` exactly once (panics if `from` is not unique, so
 /// a fixture never silently tests nothing).

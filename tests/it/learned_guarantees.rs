@@ -4,7 +4,7 @@
 //! the wall-clock ones, floats by bit pattern) with `--jobs 1` and `--jobs 2`, with two shards,
 //! and after SIGKILLs that landed inside a running learned cell followed by a resume.
 
-mod pipeline_support;
+use crate::pipeline_support;
 
 use std::fs;
 use std::path::{Path, PathBuf};
