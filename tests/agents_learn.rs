@@ -90,7 +90,7 @@ fn ddpg_solves_the_point_mass() {
 fn sac_solves_the_point_mass() {
     let config = SacConfig {
         hidden: vec![64, 64],
-        policy_lr: 1e-3,
+        actor_lr: 1e-3,
         value_lr: 1e-3,
         q_lr: 1e-3,
         gamma: 0.9,

@@ -692,7 +692,7 @@ fn overrides_reach_only_the_cells_that_read_them() {
         assert_eq!(toml.contains("[hyper.ssa]"), shielded, "{toml}");
         if algo == "sac" {
             assert!(toml.contains("actor_lr = 0.00003"), "{toml}");
-            assert_eq!(cell.config.hyper.sac_config().policy_lr, 3e-5);
+            assert_eq!(cell.config.hyper.config().sac.actor_lr, 3e-5);
         }
         if shielded {
             assert!(toml.contains("G(above_floor | stopped)"), "{toml}");
@@ -718,9 +718,9 @@ fn the_quick_pipelines_cells_only_gain_hyperparameter_sections() {
         assert_eq!(table, before);
         // And the hyperparameters are the paper's defaults.
         let c = &cell.config.hyper;
-        assert_eq!(c.sac_config(), ssa_drl::agents::SacConfig::default());
-        assert_eq!(c.ddpg_config(), ssa_drl::agents::DdpgConfig::default());
-        assert_eq!(c.shield_config(), ssa_drl::shield::ShieldConfig::default());
+        assert_eq!(c.config().sac, ssa_drl::agents::SacConfig::default());
+        assert_eq!(c.config().ddpg, ssa_drl::agents::DdpgConfig::default());
+        assert_eq!(c.config().shield, ssa_drl::shield::ShieldConfig::default());
         assert!(c.partitions().is_empty());
     }
 }
@@ -884,4 +884,127 @@ fn experiment_pipelines_are_the_papers_grids() {
     for plan in [&transfer, &robustness, &ablation] {
         assert!(plan.cells.iter().all(|c| c.config.execution_episodes == 10));
     }
+}
+
+/// Every committed pipeline file (`pipelines/**/*.toml`, but the line files) still parses.
+#[test]
+fn every_committed_pipeline_parses() {
+    fn walk(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+        for entry in std::fs::read_dir(dir).unwrap().flatten() {
+            let path = entry.path();
+            if path.is_dir() && !path.ends_with("lines") {
+                walk(&path, out);
+            } else if path.extension().is_some_and(|e| e == "toml") {
+                out.push(path);
+            }
+        }
+    }
+    let mut files = Vec::new();
+    walk(Path::new("pipelines"), &mut files);
+    files.sort();
+    assert!(files.len() >= 30, "{files:?}");
+    for file in &files {
+        if let Err(e) = Plan::load(file) {
+            panic!("{}: {e}", file.display());
+        }
+    }
+}
+
+/// `[ssa]`'s tables and the flat keys of before them: a problem names the key as the file wrote
+/// it, with the file and the problem, whether serde finds it or the validation.
+#[test]
+fn ssa_tables_and_flat_aliases_name_their_keys_as_written() {
+    let cases = [
+        ("[ssa.tree]\nwidth = 0", "ssa.tree.width", "at least 1"),
+        (
+            "[ssa.tree]\ndepth = \"deep\"",
+            "ssa.tree.depth",
+            "unknown variant `deep`",
+        ),
+        ("[ssa.tree]\nwidht = 2", "ssa.tree", "unknown field `widht`"),
+        (
+            "[ssa.imitation]\nhidden = [64, -1]",
+            "ssa.imitation.hidden[1]",
+            "at least 1",
+        ),
+        (
+            "[ssa.imitation]\nbatch_trajectories = 30",
+            "ssa.imitation.batch_trajectories",
+            "(capacity: ssa.imitation.capacity, N-hat)",
+        ),
+        (
+            "[ssa.demonstration]\ncopies = 21",
+            "ssa.demonstration.copies",
+            "more than D-hat holds (ssa.imitation.capacity = 20)",
+        ),
+        (
+            "[ssa.demonstration]\nkept = true",
+            "ssa.demonstration.kept",
+            "needs ssa.demonstration.kind = \"optimal\"",
+        ),
+        (
+            "[ssa.demonstration]\nkind = \"expert\"",
+            "ssa.demonstration.kind",
+            "unknown variant `expert`",
+        ),
+        // The flat aliases, by serde and by the validation.
+        (
+            "[ssa]\ntree_width = \"wide\"",
+            "ssa.tree_width",
+            "invalid type",
+        ),
+        (
+            "[ssa]\nbc_batch_trajectories = 30",
+            "ssa.bc_batch_trajectories",
+            "(capacity: ssa.best_trajectories, N-hat)",
+        ),
+        ("[ssa]\ntree_widht = 2", "ssa", "unknown field `tree_widht`"),
+        // One form per file: two names for one value would be ambiguous.
+        (
+            "[ssa]\ntree_width = 2\n[ssa.tree]\ndiscount = 0.5",
+            "ssa",
+            "ssa.tree_width is a flat key and [ssa.tree] a table",
+        ),
+    ];
+    for (extra, key, problem) in cases {
+        rejects(&with_hyper(extra), key, problem);
+    }
+    rejects(
+        &swept("\"ssa.tree.width\" = [2, 0]"),
+        "grid.sweep.\"ssa.tree.width\"[1]",
+        "ssa.tree.width: 0 must be at least 1",
+    );
+}
+
+/// The same values written as `[ssa]`'s tables or as its flat keys are the same cells, with the
+/// same keys and partitions, swept or not.
+#[test]
+fn ssa_tables_and_flat_keys_are_the_same_cells() {
+    let cells = |extra: &str| -> Vec<(String, String)> {
+        let plan = parse(&with_hyper(extra)).unwrap();
+        let cells = plan.cells.iter();
+        cells
+            .map(|c| {
+                (
+                    c.key.clone(),
+                    c.config.partition_dir().display().to_string(),
+                )
+            })
+            .collect()
+    };
+    let nested = cells(
+        "[ssa.tree]\nwidth = 2\nleaf_value = \"optimal\"\n[ssa.imitation]\ncapacity = 10\n\
+         batch_trajectories = 5\ndeploy_min_trajectories = 5\n\
+         [ssa.demonstration]\nkind = \"optimal\"\ncopies = 4\nnoise = 0.1\nkept = true",
+    );
+    let flat = cells(
+        "[ssa]\ntree_width = 2\ntree_leaf_value = \"optimal\"\nbest_trajectories = 10\n\
+         bc_batch_trajectories = 5\ndeploy_min_trajectories = 5\ndemonstration = \"optimal\"\n\
+         demonstration_copies = 4\ndemonstration_noise = 0.1\ndemonstration_kept = true",
+    );
+    assert_eq!(nested, flat);
+    assert_ne!(nested, cells(""));
+    let swept_nested = cells("[grid.sweep]\n\"ssa.tree.width\" = [2, 3]");
+    let swept_flat = cells("[grid.sweep]\n\"ssa.tree_width\" = [2, 3]");
+    assert_eq!(swept_nested, swept_flat);
 }

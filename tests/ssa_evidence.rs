@@ -22,7 +22,7 @@ use ssa_drl::agents::{Agent, Ddpg, DdpgConfig, Sac, SacConfig};
 use ssa_drl::shield::{Shield, ShieldConfig};
 use ssa_drl::sim::env::{EnvConfig, TrainEnv};
 use ssa_drl::sim::line::Line;
-use ssa_drl::ssa::additional_actor::{ImitationConfig, ImitationSettings};
+use ssa_drl::ssa::additional_actor::{ImitationConfig, ImitationParams};
 use ssa_drl::ssa::training::TrainingConfig;
 use ssa_drl::ssa::{run, PolicyKind, SsaConfig, SsaRun, Variant};
 
@@ -66,7 +66,7 @@ fn train(section: &str, algo: &str, variant: Variant) -> SsaRun {
 }
 
 fn train_seed(section: &str, algo: &str, variant: Variant, seed: u64, execution: u32) -> SsaRun {
-    let fresh = ImitationSettings::default().fresh_episode_check;
+    let fresh = ImitationParams::default().fresh_episode_check;
     train_with(section, algo, variant, seed, execution, fresh)
 }
 
@@ -98,10 +98,10 @@ fn train_with(
         },
         execution_episodes: execution,
         imitation_hidden: vec![64],
-        imitation: ImitationConfig::new(&ImitationSettings {
+        imitation: ImitationConfig::new(&ImitationParams {
             fresh_episode_check,
             every_agent_updates: knob("SSA_DRL_EVIDENCE_BC_EVERY", 1),
-            ..ImitationSettings::default()
+            ..ImitationParams::default()
         })
         .unwrap(),
         ..SsaConfig::default()
@@ -210,7 +210,7 @@ fn ssa_protects_at_most_70_percent_of_shield_over_six_seeds() {
                 let sh = train_seed(section, algo, Variant::Shield, seed, 1);
                 let fresh = knob(
                     "SSA_DRL_EVIDENCE_FRESH_EPISODE",
-                    ImitationSettings::default().fresh_episode_check,
+                    ImitationParams::default().fresh_episode_check,
                 );
                 let ss = train_with(section, algo, Variant::Ssa, seed, 1, fresh);
                 let time_s = ss.execution[0].summary.running_time_s;

@@ -54,7 +54,7 @@ pub enum Temperature {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SacConfig {
     pub hidden: Vec<usize>,
-    pub policy_lr: f32,
+    pub actor_lr: f32,
     /// Learning rate of the state-value network V.
     pub value_lr: f32,
     /// Learning rate of the two soft Q networks.
@@ -71,7 +71,7 @@ impl Default for SacConfig {
     fn default() -> Self {
         SacConfig {
             hidden: PAPER_HIDDEN.to_vec(),
-            policy_lr: 1e-5,
+            actor_lr: 1e-5,
             value_lr: 1e-3,
             q_lr: 3e-5,
             gamma: 0.99,
@@ -92,7 +92,7 @@ impl SacConfig {
             self.batch_size,
             self.replay_capacity,
             &[
-                ("policy_lr", self.policy_lr),
+                ("actor_lr", self.actor_lr),
                 ("value_lr", self.value_lr),
                 ("q_lr", self.q_lr),
             ],
@@ -257,7 +257,7 @@ impl<N: Network> Sac<N> {
             v_grads: v.zero_grads(),
         };
         Ok(Sac {
-            policy_opt: policy.adam(AdamConfig::with_lr(config.policy_lr)),
+            policy_opt: policy.adam(AdamConfig::with_lr(config.actor_lr)),
             q1_opt: q1.adam(AdamConfig::with_lr(config.q_lr)),
             q2_opt: q2.adam(AdamConfig::with_lr(config.q_lr)),
             v_opt: v.adam(AdamConfig::with_lr(config.value_lr)),
@@ -460,7 +460,7 @@ impl<N: Network> Sac<N> {
 
 impl<N: Network> Agent for Sac<N> {
     fn actor_lr(&self) -> f32 {
-        self.config.policy_lr
+        self.config.actor_lr
     }
 
     fn algorithm(&self) -> &'static str {

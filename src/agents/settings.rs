@@ -1,13 +1,14 @@
 //! `[ddpg]` and `[sac]` as a user writes them (serde, `deny_unknown_fields`, every key optional,
 //! the defaults taken from the configs' own `Default`s: `table2`) and their validation into
-//! [`DdpgConfig`] and [`SacConfig`]; every problem names its full key (`ddpg.tau`).
+//! [`DdpgConfig`] and [`SacConfig`] (`TryFrom`, with `[training]`'s minibatches); every problem
+//! names its full key (`ddpg.tau`).
 
 use serde::{Deserialize, Serialize};
 
 use super::{DdpgConfig, NoiseConfig, SacConfig, Temperature};
 use crate::settings::{
     layers, learning_rate, non_negative, positive, problem, soft_update, unit_interval, widen,
-    Checked,
+    Checked, Problem,
 };
 
 /// The replay settings both agents take from `[training]`.
@@ -76,32 +77,32 @@ impl Default for DdpgSettings {
     }
 }
 
-impl DdpgSettings {
-    pub fn resolve(&self, training: Minibatches) -> Checked<DdpgConfig> {
-        let noise = if self.noise == Noise::Ou {
-            if !self.ou_mu.is_finite() {
-                return Err(problem(
-                    "ddpg.ou_mu",
-                    format!("{} must be finite", self.ou_mu),
-                ));
+/// `[ddpg]` with `[training]`'s minibatches.
+impl TryFrom<(&DdpgSettings, Minibatches)> for DdpgConfig {
+    type Error = Problem;
+
+    fn try_from((s, training): (&DdpgSettings, Minibatches)) -> Checked<DdpgConfig> {
+        let noise = if s.noise == Noise::Ou {
+            if !s.ou_mu.is_finite() {
+                return Err(problem("ddpg.ou_mu", format!("{} must be finite", s.ou_mu)));
             }
             NoiseConfig::OrnsteinUhlenbeck {
-                theta: non_negative("ddpg.ou_theta", self.ou_theta)? as f32,
-                sigma: non_negative("ddpg.ou_sigma", self.ou_sigma)? as f32,
-                mu: self.ou_mu as f32,
-                dt: positive("ddpg.ou_dt", self.ou_dt)? as f32,
+                theta: non_negative("ddpg.ou_theta", s.ou_theta)? as f32,
+                sigma: non_negative("ddpg.ou_sigma", s.ou_sigma)? as f32,
+                mu: s.ou_mu as f32,
+                dt: positive("ddpg.ou_dt", s.ou_dt)? as f32,
             }
         } else {
             NoiseConfig::Gaussian {
-                lambda: non_negative("ddpg.gaussian_lambda", self.gaussian_lambda)? as f32,
+                lambda: non_negative("ddpg.gaussian_lambda", s.gaussian_lambda)? as f32,
             }
         };
         let config = DdpgConfig {
-            hidden: layers("ddpg.hidden", &self.hidden)?,
-            actor_lr: learning_rate("ddpg.actor_lr", self.actor_lr)?,
-            critic_lr: learning_rate("ddpg.critic_lr", self.critic_lr)?,
-            gamma: unit_interval("ddpg.gamma", self.gamma)? as f32,
-            tau: soft_update("ddpg.tau", self.tau)?,
+            hidden: layers("ddpg.hidden", &s.hidden)?,
+            actor_lr: learning_rate("ddpg.actor_lr", s.actor_lr)?,
+            critic_lr: learning_rate("ddpg.critic_lr", s.critic_lr)?,
+            gamma: unit_interval("ddpg.gamma", s.gamma)? as f32,
+            tau: soft_update("ddpg.tau", s.tau)?,
             batch_size: training.batch_size,
             replay_capacity: training.replay_capacity,
             noise,
@@ -146,7 +147,7 @@ impl Default for SacSettings {
         };
         SacSettings {
             hidden: d.hidden.iter().map(|&n| n as i64).collect(),
-            actor_lr: widen(d.policy_lr),
+            actor_lr: widen(d.actor_lr),
             value_lr: widen(d.value_lr),
             q_lr: widen(d.q_lr),
             gamma: widen(d.gamma),
@@ -159,30 +160,33 @@ impl Default for SacSettings {
     }
 }
 
-impl SacSettings {
-    pub fn resolve(&self, training: Minibatches) -> Checked<SacConfig> {
-        let temperature = if self.auto_alpha {
-            if !self.target_entropy.is_finite() {
+/// `[sac]` with `[training]`'s minibatches.
+impl TryFrom<(&SacSettings, Minibatches)> for SacConfig {
+    type Error = Problem;
+
+    fn try_from((s, training): (&SacSettings, Minibatches)) -> Checked<SacConfig> {
+        let temperature = if s.auto_alpha {
+            if !s.target_entropy.is_finite() {
                 return Err(problem(
                     "sac.target_entropy",
-                    format!("{} must be finite", self.target_entropy),
+                    format!("{} must be finite", s.target_entropy),
                 ));
             }
             Temperature::Auto {
-                initial: positive("sac.alpha", self.alpha)? as f32,
-                lr: learning_rate("sac.alpha_lr", self.alpha_lr)?,
-                target_entropy: self.target_entropy as f32,
+                initial: positive("sac.alpha", s.alpha)? as f32,
+                lr: learning_rate("sac.alpha_lr", s.alpha_lr)?,
+                target_entropy: s.target_entropy as f32,
             }
         } else {
-            Temperature::Fixed(non_negative("sac.alpha", self.alpha)? as f32)
+            Temperature::Fixed(non_negative("sac.alpha", s.alpha)? as f32)
         };
         let config = SacConfig {
-            hidden: layers("sac.hidden", &self.hidden)?,
-            policy_lr: learning_rate("sac.actor_lr", self.actor_lr)?,
-            value_lr: learning_rate("sac.value_lr", self.value_lr)?,
-            q_lr: learning_rate("sac.q_lr", self.q_lr)?,
-            gamma: unit_interval("sac.gamma", self.gamma)? as f32,
-            tau: soft_update("sac.tau", self.tau)?,
+            hidden: layers("sac.hidden", &s.hidden)?,
+            actor_lr: learning_rate("sac.actor_lr", s.actor_lr)?,
+            value_lr: learning_rate("sac.value_lr", s.value_lr)?,
+            q_lr: learning_rate("sac.q_lr", s.q_lr)?,
+            gamma: unit_interval("sac.gamma", s.gamma)? as f32,
+            tau: soft_update("sac.tau", s.tau)?,
             temperature,
             batch_size: training.batch_size,
             replay_capacity: training.replay_capacity,

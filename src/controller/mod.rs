@@ -28,7 +28,7 @@ use crate::shield::{Checked, Envelope, Shield, ShieldConfig, ShieldError, Shield
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Line;
 use crate::ssa::searching_tree::{
-    search, DepthRule, SearchConfig, SearchError, SearchRequest, SearchSettings,
+    search, DepthRule, SearchConfig, SearchError, SearchParams, SearchRequest,
 };
 use crate::ssa::training::ObsNormalizer;
 use crate::ssa::{intervention_reason, DeployedPolicy, DeployedProposer};
@@ -503,7 +503,7 @@ impl Controller {
                 expected_outputs(artifact.policy_kind)
             ));
         }
-        let tree = SearchConfig::new(&SearchSettings {
+        let tree = SearchConfig::new(&SearchParams {
             width: 1,
             discount: artifact.tree_discount,
             depth: artifact.tree_depth,

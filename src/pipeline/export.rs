@@ -22,7 +22,9 @@ use crate::results::write_bytes_atomic;
 use crate::shield::{Shield, ShieldConfig};
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Line;
-use crate::ssa::settings::{SsaSettings, TrainingSettings};
+use crate::ssa::settings::{
+    SsaSectionConfig, SsaSettings, TrainingSectionConfig, TrainingSettings,
+};
 
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {problem}")]
@@ -116,22 +118,14 @@ pub fn export(cell_dir: &Path, line: Option<&Path>) -> Result<Artifact, ExportEr
         .map_err(|e| err(&state_path, e.to_string()))?;
     let shield_config = parts.hyper.shield.clone().unwrap_or_default();
     let shield = Shield::new(&env, &shield_config).map_err(|e| err(&state_path, e.to_string()))?;
-    let training = parts
-        .hyper
-        .training
-        .unwrap_or_default()
-        .resolve()
+    let training = TrainingSectionConfig::try_from(&parts.hyper.training.unwrap_or_default())
         .map_err(|p| err(&state_path, format!("{}: {}", p.key, p.problem)))?;
-    let ssa = parts
-        .hyper
-        .ssa
-        .unwrap_or_default()
-        .resolve(&training)
+    let ssa = SsaSectionConfig::try_from((&parts.hyper.ssa.unwrap_or_default(), &training))
         .map_err(|p| err(&state_path, format!("{}: {}", p.key, p.problem)))?;
-    if !ssa.tree_leaf_value.is_none() {
+    if !ssa.leaf_value.is_none() {
         return Err(err(
             &state_path,
-            "ssa.tree_leaf_value: a controller file carries no DP value function to look ahead \
+            "ssa.tree.leaf_value: a controller file carries no DP value function to look ahead \
              with; export a cell without it"
                 .to_string(),
         ));

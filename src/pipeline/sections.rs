@@ -1,7 +1,7 @@
 //! The hyperparameter sections of a pipeline file, `[shield]`, `[ddpg]`, `[sac]`, `[training]`
-//! and `[ssa]`, as a user writes them ([`HyperSettings`]) and as a cell carries them
-//! ([`CellHyper`]: the settings for its canonical TOML and the configs validated from them once,
-//! when the plan is built).
+//! and `[ssa]`, as a user writes them ([`HyperSettings`]), validated ([`HyperConfig`], once per
+//! sweep point when the plan is built) and as a cell carries them ([`CellHyper`]: the settings
+//! for its canonical TOML and its point's [`HyperConfig`]).
 //!
 //! Each section is the library's own settings type, beside the config it validates into:
 //! [`ShieldConfig`] (its LTL spec compiled here), `agents::settings` ([`DdpgSettings`],
@@ -14,8 +14,10 @@
 //! A cell carries only the sections its algorithm and variant read: a DDPG cell has `ddpg` and
 //! `training`, a shielded one also `shield` and `ssa`, a fixed policy none, so a change to the SAC
 //! settings reruns only SAC cells. The carried sections are written into the cell's canonical
-//! TOML (and so into its key and the Parquet provenance) as `[hyper.<section>]`. Sweeps over
-//! these keys are [`super::sweep`]'s.
+//! TOML (and so into its key and the Parquet provenance) as `[hyper.<section>]`, `[ssa]` in the
+//! flat form of before its tables. Sweeps over these keys are [`super::sweep`]'s.
+
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -25,9 +27,7 @@ use crate::agents::{DdpgConfig, SacConfig};
 use crate::nn::Backend;
 pub(super) use crate::settings::{problem, Checked, Problem};
 use crate::shield::{Monitor, ShieldConfig, Spec};
-use crate::ssa::settings::{
-    Demonstration, DemonstrationExpert, SsaSectionConfig, TrainingSectionConfig, TreeLeafValue,
-};
+use crate::ssa::settings::{SsaSectionConfig, TrainingSectionConfig};
 pub use crate::ssa::settings::{SsaSettings, TrainingSettings, TreeDepth};
 use crate::ssa::training::TrainingConfig;
 use crate::ssa::SsaConfig;
@@ -61,60 +61,37 @@ pub struct HyperSettings {
     pub ssa: SsaSettings,
 }
 
-impl HyperSettings {
-    /// Validates every section; returns the shield's config, which the per-section check needs.
-    pub(super) fn check(&self) -> Checked<ShieldConfig> {
-        Ok(self.resolve()?.shield)
-    }
+/// Every section validated (the defaults where a cell reads no section): what a cell's runner
+/// takes, resolved once per sweep point when the plan is built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HyperConfig {
+    pub shield: ShieldConfig,
+    pub ddpg: DdpgConfig,
+    pub sac: SacConfig,
+    pub training: TrainingSectionConfig,
+    pub ssa: SsaSectionConfig,
+}
 
-    /// Every section validated.
-    fn resolve(&self) -> Checked<Resolved> {
-        let training = self.training.resolve()?;
-        Ok(Resolved {
-            shield: check_shield(&self.shield)?,
-            ddpg: self.ddpg.resolve(training.minibatches())?,
-            sac: self.sac.resolve(training.minibatches())?,
-            ssa: self.ssa.resolve(&training)?,
+/// Every section validated: `[training]` first, whose minibatches the agents and whose `t_up`
+/// the tree take.
+impl TryFrom<&HyperSettings> for HyperConfig {
+    type Error = Problem;
+
+    fn try_from(s: &HyperSettings) -> Checked<HyperConfig> {
+        let training = TrainingSectionConfig::try_from(&s.training)?;
+        Ok(HyperConfig {
+            shield: check_shield(&s.shield)?,
+            ddpg: DdpgConfig::try_from((&s.ddpg, training.minibatches()))?,
+            sac: SacConfig::try_from((&s.sac, training.minibatches()))?,
+            ssa: SsaSectionConfig::try_from((&s.ssa, &training))?,
             training,
         })
     }
-
-    /// The sections a cell of `algo` in `variant` reads, validated once here (the plan has
-    /// checked them: a problem is a bug), with the cell's swept partitions.
-    pub(super) fn for_cell(
-        &self,
-        algo: Algo,
-        variant: Option<Variant>,
-        partitions: Vec<(String, String)>,
-    ) -> CellHyper {
-        let take = |s: &str| reads_section(s, algo, variant);
-        CellHyper {
-            shield: take("shield").then(|| self.shield.clone()),
-            ddpg: take("ddpg").then(|| self.ddpg.clone()),
-            sac: take("sac").then(|| self.sac.clone()),
-            training: take("training").then(|| self.training.clone()),
-            ssa: take("ssa").then(|| self.ssa.clone()),
-            partitions,
-            resolved: self.resolve().expect("validated when the plan was built"),
-        }
-    }
 }
 
-/// Every section validated (the defaults where a cell reads no section).
-#[derive(Debug, Clone, PartialEq)]
-struct Resolved {
-    shield: ShieldConfig,
-    ddpg: DdpgConfig,
-    sac: SacConfig,
-    training: TrainingSectionConfig,
-    ssa: SsaSectionConfig,
-}
-
-impl Default for Resolved {
+impl Default for HyperConfig {
     fn default() -> Self {
-        HyperSettings::default()
-            .resolve()
-            .expect("the paper's defaults are valid")
+        HyperConfig::try_from(&HyperSettings::default()).expect("the paper's defaults are valid")
     }
 }
 
@@ -131,16 +108,44 @@ pub struct CellHyper {
     sac: Option<SacSettings>,
     #[serde(skip_serializing_if = "Option::is_none")]
     training: Option<TrainingSettings>,
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// In the flat form of before `[ssa]`'s tables ([`SsaSettings::canonical`]), so the keys
+    /// of the cells of before stay as they were.
+    #[serde(
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "serialize_canonical_ssa"
+    )]
     ssa: Option<SsaSettings>,
     /// The swept partitions after `seed=`: (hive key, value), in order.
     #[serde(skip)]
     partitions: Vec<(String, String)>,
+    /// Every section validated, shared by the cells of one sweep point.
     #[serde(skip)]
-    resolved: Resolved,
+    config: Arc<HyperConfig>,
 }
 
 impl CellHyper {
+    /// The sections a cell of `algo` in `variant` reads, as written in `settings`, and `config`,
+    /// their validation (the plan's, for the cell's sweep point), with the cell's swept
+    /// partitions.
+    pub(super) fn new(
+        settings: &HyperSettings,
+        config: Arc<HyperConfig>,
+        algo: Algo,
+        variant: Option<Variant>,
+        partitions: Vec<(String, String)>,
+    ) -> CellHyper {
+        let take = |s: &str| reads_section(s, algo, variant);
+        CellHyper {
+            shield: take("shield").then(|| settings.shield.clone()),
+            ddpg: take("ddpg").then(|| settings.ddpg.clone()),
+            sac: take("sac").then(|| settings.sac.clone()),
+            training: take("training").then(|| settings.training.clone()),
+            ssa: take("ssa").then(|| settings.ssa.clone()),
+            partitions,
+            config,
+        }
+    }
+
     /// Whether the cell reads no hyperparameter section (fixed policies, the optimum).
     pub fn is_empty(&self) -> bool {
         self.shield.is_none()
@@ -155,21 +160,14 @@ impl CellHyper {
         &self.partitions
     }
 
+    /// Every section validated (the defaults where the cell reads none).
+    pub fn config(&self) -> &HyperConfig {
+        &self.config
+    }
+
     /// The network backend the cell's agent trains on.
     pub fn backend(&self) -> Backend {
-        self.resolved.training.backend
-    }
-
-    pub fn shield_config(&self) -> ShieldConfig {
-        self.resolved.shield.clone()
-    }
-
-    pub fn ddpg_config(&self) -> DdpgConfig {
-        self.resolved.ddpg.clone()
-    }
-
-    pub fn sac_config(&self) -> SacConfig {
-        self.resolved.sac.clone()
+        self.config.training.backend
     }
 
     /// Algorithm 2's settings for `episodes` training episodes of `section_steps` steps each:
@@ -180,14 +178,14 @@ impl CellHyper {
         execution_episodes: u32,
         section_steps: u32,
     ) -> SsaConfig {
-        let (t, s) = (&self.resolved.training, &self.resolved.ssa);
+        let (t, s) = (&self.config.training, &self.config.ssa);
         let expected_steps = u64::from(episodes) * u64::from(section_steps);
         let cap = (expected_steps as f64 * t.warmup_max_share) as u64;
         SsaConfig {
             training: TrainingConfig {
                 episodes,
                 warmup_steps: t.warmup_steps.min(cap),
-                update_every: t.t_up,
+                t_up: t.t_up,
                 reward_scale: t.reward_scale,
             },
             execution_episodes,
@@ -195,44 +193,21 @@ impl CellHyper {
             store_rejected: s.store_rejected,
             search: s.search,
             imitation: s.imitation,
-            imitation_hidden: s.actor_hidden.clone(),
-            record_training_every: t.record_every,
+            imitation_hidden: s.imitation_hidden.clone(),
+            record_every: t.record_every,
             demonstration: None,
             leaf_value: None,
         }
     }
-
-    /// `ssa.tree_leaf_value`: what the runner builds for [`SsaConfig::leaf_value`].
-    pub fn tree_leaf_value(&self) -> TreeLeafValue {
-        self.resolved.ssa.tree_leaf_value
-    }
-
-    /// `ssa.demonstration*`: what the runner solves for [`SsaConfig::demonstration`].
-    pub fn demonstration(&self) -> DemonstrationKeys {
-        let s = &self.resolved.ssa;
-        DemonstrationKeys {
-            kind: s.demonstration,
-            copies: s.demonstration_copies,
-            spread_s: s.demonstration_spread_s,
-            noise: s.demonstration_noise,
-            kept: s.demonstration_kept,
-            expert: s.demonstration_expert,
-        }
-    }
 }
 
-/// The validated `ssa.demonstration*` keys: the kind, how many of D-hat's places it takes, over
-/// how many seconds around the schedule the copies' running times spread, the DART noise of the
-/// copies after the first (action units) and the DP policy that labels them, and whether they
-/// hold their places in D-hat.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DemonstrationKeys {
-    pub kind: Demonstration,
-    pub copies: u32,
-    pub spread_s: f64,
-    pub noise: f64,
-    pub kept: bool,
-    pub expert: DemonstrationExpert,
+fn serialize_canonical_ssa<S: serde::Serializer>(
+    ssa: &Option<SsaSettings>,
+    serializer: S,
+) -> Result<S::Ok, S::Error> {
+    ssa.as_ref()
+        .map(SsaSettings::canonical)
+        .serialize(serializer)
 }
 
 /// Which sections a cell of `algo` in `variant` reads.
@@ -264,27 +239,23 @@ mod tests {
 
     #[test]
     fn defaults_resolve_to_the_real_defaults() {
-        assert_eq!(
-            HyperSettings::default().check(),
-            Ok(ShieldConfig::default())
-        );
         let cell = CellHyper::default();
-        assert_eq!(cell.shield_config(), ShieldConfig::default());
-        assert_eq!(cell.ddpg_config(), DdpgConfig::default());
-        assert_eq!(cell.sac_config(), SacConfig::default());
+        assert_eq!(cell.config().shield, ShieldConfig::default());
+        assert_eq!(cell.config().ddpg, DdpgConfig::default());
+        assert_eq!(cell.config().sac, SacConfig::default());
         // The runner's warm-up: the paper's 1000 steps, capped at a tenth of the expected steps.
         let d = SsaConfig::default();
         let s = cell.ssa_config(30, 5, 100);
         assert_eq!(s.training.warmup_steps, 300);
         assert_eq!(cell.ssa_config(500, 5, 100).training.warmup_steps, 1000);
-        assert_eq!(s.training.update_every, d.training.update_every);
+        assert_eq!(s.training.t_up, d.training.t_up);
         assert_eq!(s.training.reward_scale, d.training.reward_scale);
         assert_eq!(s.search, d.search);
         assert_eq!(s.imitation, d.imitation);
         assert_eq!(s.imitation_hidden, d.imitation_hidden);
         assert_eq!(s.overspeed_penalty, d.overspeed_penalty);
         assert_eq!(s.store_rejected, d.store_rejected);
-        assert_eq!(s.record_training_every, d.record_training_every);
+        assert_eq!(s.record_every, d.record_every);
     }
 
     #[test]

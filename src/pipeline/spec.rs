@@ -21,8 +21,10 @@
 //! spec = "G(above_floor | stopped) & G(within_limit)"   # LTL, safety fragment
 //! [sac]
 //! actor_lr = 3e-5                        # also [ddpg], [training], [ssa]
+//! [ssa.tree]                             # [ssa]'s tables: tree, imitation, demonstration
+//! width = 2                              # or, flat as before them, `[ssa] tree_width = 2`
 //! [grid.sweep]                           # dotted key -> values; cartesian product with the grid
-//! "ssa.tree_width" = [2, 3]              # -> .../seed=1/ssa_tree_width=2/
+//! "ssa.tree.width" = [2, 3]              # -> .../seed=1/ssa_tree_width=2/
 //! ```
 //!
 //! The hyperparameter sections are validated by [`super::sections`] (a bad LTL spec is an error
@@ -54,8 +56,8 @@ use super::cell::{Cell, CellConfig};
 use super::error::PipelineError;
 use super::experiments::{self, KindSettings, RobustnessSettings, TransferSettings};
 use super::sections::{DdpgSettings, HyperSettings, SacSettings, SsaSettings, TrainingSettings};
-use super::sweep::HyperPlan;
-use super::vocabulary::{hex, protected, Algo, Experiment, Variant};
+use super::sweep::{HyperPlan, PlanGrid};
+use super::vocabulary::{hex, Algo, Experiment, Variant};
 use crate::shield::ShieldConfig;
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Line;
@@ -152,7 +154,8 @@ impl Plan {
                     message: crate::toml_path::unlocated_message(&e),
                 },
             })?;
-        Validator { file }.plan(raw)
+        let document: toml::Table = text.parse().expect("the text parsed as TOML above");
+        Validator { file }.plan(raw, &document)
     }
 }
 
@@ -175,7 +178,7 @@ impl Validator<'_> {
         }
     }
 
-    fn plan(&self, raw: PipelineSettings) -> Result<Plan, PipelineError> {
+    fn plan(&self, raw: PipelineSettings, document: &toml::Table) -> Result<Plan, PipelineError> {
         let name = self.name(raw.name.as_deref())?;
         let experiment = Experiment::parse(&raw.experiment).ok_or_else(|| {
             self.err(
@@ -206,7 +209,7 @@ impl Validator<'_> {
                 other => self.err("env", other.to_string()),
             })?;
         }
-        let hyper = self.hyper(&raw, &line, &sections, &algos, &variants)?;
+        let hyper = self.hyper(&raw, document, &line, &sections, &algos, &variants)?;
         let kinds = KindSettings {
             experiment,
             transfer: raw.transfer.as_ref(),
@@ -265,10 +268,12 @@ impl Validator<'_> {
         })
     }
 
-    /// The hyperparameter overrides and sweeps ([`HyperPlan`]).
+    /// The hyperparameter overrides and sweeps ([`HyperPlan`]); `document` is the file's TOML,
+    /// whose sections the swept values go into.
     fn hyper(
         &self,
         raw: &PipelineSettings,
+        document: &toml::Table,
         line: &Line,
         sections: &[String],
         algos: &[Algo],
@@ -281,18 +286,23 @@ impl Validator<'_> {
             training: raw.training.clone(),
             ssa: raw.ssa.clone(),
         };
-        let protects = algos
+        let cells: Vec<(Algo, Option<Variant>)> = algos
             .iter()
-            .any(|&a| variants.iter().any(|&v| protected(a, Some(v))));
-        HyperPlan::new(
-            self.file,
-            &raw.env,
-            &settings,
-            &raw.grid.sweep,
+            .flat_map(|&a| -> Vec<(Algo, Option<Variant>)> {
+                if a.learns() {
+                    variants.iter().map(|&v| (a, Some(v))).collect()
+                } else {
+                    vec![(a, None)]
+                }
+            })
+            .collect();
+        let grid = PlanGrid {
+            file: self.file,
             line,
             sections,
-            protects,
-        )
+            cells: &cells,
+        };
+        HyperPlan::new(&grid, document, &raw.env, &settings, &raw.grid.sweep)
     }
 
     fn name(&self, name: Option<&str>) -> Result<String, PipelineError> {

@@ -7,7 +7,7 @@
 //! (`.../seed=1/sac_actor_lr=3e-05`), keys in sorted order. Every cell gets every swept partition,
 //! because DuckDB (and polars' hive scan) reject a tree whose files differ in their partitions: a
 //! cell that does not read a swept key (a DDPG cell under a `sac.*` sweep, a fixed policy, a
-//! `drl` cell under an `ssa.tree_width` sweep) runs once, and its partition holds the base value
+//! `drl` cell under an `ssa.tree.width` sweep) runs once, and its partition holds the base value
 //! (the override, or the default) of that key.
 //!
 //! Partition values: integers and booleans as written, floats as Python's `repr` writes them
@@ -18,14 +18,16 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
+use std::sync::Arc;
 
 use serde::de::DeserializeOwned;
-use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use super::error::PipelineError;
-use super::sections::{problem, reads_key, CellHyper, Checked, HyperSettings, Problem};
-use super::vocabulary::{hex, Algo, Variant};
+use super::sections::{
+    problem, reads_key, CellHyper, Checked, HyperConfig, HyperSettings, Problem,
+};
+use super::vocabulary::{hex, protected, Algo, Variant};
 use crate::shield::{Shield, ShieldConfig};
 use crate::sim::env::{EnvConfig, EnvError, TrainEnv};
 use crate::sim::line::Line;
@@ -33,9 +35,12 @@ use crate::sim::line::Line;
 /// The sections a sweep key may start with.
 pub const SWEEPABLE: [&str; 6] = ["env", "shield", "ddpg", "sac", "training", "ssa"];
 
-/// Everything a sweep may change: the environment and the hyperparameter sections.
+/// Everything a sweep may change, as written and as read: each sweepable section's TOML table
+/// (the file's, with the swept values put in) and the typed settings serde reads from it, so a
+/// swept value is read exactly as if the file had written it (flat alias or nested table).
 #[derive(Debug, Clone, PartialEq)]
 struct SweepSettings {
+    written: toml::Table,
     env: EnvConfig,
     hyper: HyperSettings,
 }
@@ -47,7 +52,20 @@ enum SetError {
 }
 
 impl SweepSettings {
-    /// Sets the dotted `key` to `value` (checked by the section's settings struct).
+    /// The file's settings: `written` is the whole document (only its sweepable sections count).
+    fn new(document: &toml::Table, env: &EnvConfig, hyper: &HyperSettings) -> SweepSettings {
+        let written = SWEEPABLE
+            .iter()
+            .filter_map(|&s| document.get(s).map(|v| (s.to_string(), v.clone())))
+            .collect();
+        SweepSettings {
+            written,
+            env: env.clone(),
+            hyper: hyper.clone(),
+        }
+    }
+
+    /// Sets the dotted `key` to `value` in the written section and reads that section again.
     fn set(&mut self, key: &str, value: &toml::Value) -> Result<(), SetError> {
         let mut parts = key.split('.');
         let section = parts.next().unwrap_or_default();
@@ -58,21 +76,35 @@ impl SweepSettings {
                 SWEEPABLE.join(", ")
             )));
         }
-        match section {
-            "env" => set_in(&mut self.env, &path, value),
-            "shield" => set_in(&mut self.hyper.shield, &path, value),
-            "ddpg" => set_in(&mut self.hyper.ddpg, &path, value),
-            "sac" => set_in(&mut self.hyper.sac, &path, value),
-            "training" => set_in(&mut self.hyper.training, &path, value),
-            "ssa" => set_in(&mut self.hyper.ssa, &path, value),
-            _ => Err(SetError::Unknown(format!(
+        if !SWEEPABLE.contains(&section) {
+            return Err(SetError::Unknown(format!(
                 "unknown section `{section}` (sweepable: {})",
                 SWEEPABLE.join(", ")
-            ))),
+            )));
         }
+        let table = self
+            .written
+            .entry(section.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        insert_at(table, &path, value)?;
+        let table = table.clone();
+        let h = &mut self.hyper;
+        match section {
+            "env" => self.env = read(table)?,
+            "shield" => h.shield = read(table)?,
+            "ddpg" => h.ddpg = read(table)?,
+            "sac" => h.sac = read(table)?,
+            "training" => h.training = read(table)?,
+            _ => h.ssa = read(table)?,
+        }
+        Ok(())
     }
 
-    /// The value at a dotted key after resolution (`None`: an unset optional key).
+    /// The value at a dotted key after resolution (`None`: an unset optional key), read from the
+    /// canonical form the cell key hashes, which writes `[ssa]` flat
+    /// ([`crate::ssa::settings::SsaSettings::canonical`]): a legacy flat key keeps the label it
+    /// always had (`ssa_demonstration=default` for an unset demonstration), and a key of a nested
+    /// `[ssa.*]` table is read from the table.
     fn get(&self, key: &str) -> Option<toml::Value> {
         let (section, rest) = key.split_once('.')?;
         let value = match section {
@@ -81,7 +113,8 @@ impl SweepSettings {
             "ddpg" => toml::Value::try_from(&self.hyper.ddpg),
             "sac" => toml::Value::try_from(&self.hyper.sac),
             "training" => toml::Value::try_from(&self.hyper.training),
-            "ssa" => toml::Value::try_from(&self.hyper.ssa),
+            "ssa" if rest.contains('.') => toml::Value::try_from(&self.hyper.ssa),
+            "ssa" => toml::Value::try_from(self.hyper.ssa.canonical()),
             _ => return None,
         }
         .ok()?;
@@ -90,14 +123,9 @@ impl SweepSettings {
     }
 }
 
-/// Sets `path` in `target` through its TOML form, so the settings struct checks names and types.
-fn set_in<T: Serialize + DeserializeOwned>(
-    target: &mut T,
-    path: &[&str],
-    value: &toml::Value,
-) -> Result<(), SetError> {
-    let mut root = toml::Value::try_from(&*target).map_err(|e| SetError::Invalid(e.to_string()))?;
-    let mut at = &mut root;
+/// Puts `value` at `path` inside `target`, making the tables on the way.
+fn insert_at(target: &mut toml::Value, path: &[&str], value: &toml::Value) -> Result<(), SetError> {
+    let mut at = target;
     let (last, parents) = path.split_last().expect("a non-empty path");
     for p in parents {
         let table = at
@@ -111,15 +139,19 @@ fn set_in<T: Serialize + DeserializeOwned>(
         .as_table_mut()
         .ok_or_else(|| SetError::Unknown(format!("`{last}` is not inside a table")))?;
     table.insert(last.to_string(), value.clone());
-    *target = root.try_into().map_err(|e: toml::de::Error| {
+    Ok(())
+}
+
+/// A section's settings read from its written table (names and types checked by serde).
+fn read<T: DeserializeOwned>(table: toml::Value) -> Result<T, SetError> {
+    table.try_into().map_err(|e: toml::de::Error| {
         let message = e.message().trim_end().to_string();
         if message.contains("unknown field") {
             SetError::Unknown(message)
         } else {
             SetError::Invalid(message)
         }
-    })?;
-    Ok(())
+    })
 }
 
 /// One `[grid.sweep]` entry, validated.
@@ -134,11 +166,23 @@ struct Sweep {
     base_label: String,
 }
 
-/// The validated hyperparameters of a plan: the base settings and the sweeps over them.
+/// A choice of values over the sweeps: an index into each sweep's values, or its base (`None`).
+type Choice = Vec<Option<usize>>;
+
+/// One point of the sweep, resolved once when the plan is built.
+#[derive(Debug, Clone)]
+struct Point {
+    env: EnvConfig,
+    hyper: HyperSettings,
+    config: Arc<HyperConfig>,
+}
+
+/// The validated hyperparameters of a plan: the sweeps and every point a cell stands on,
+/// resolved.
 #[derive(Debug, Clone)]
 pub(crate) struct HyperPlan {
-    base: SweepSettings,
     sweeps: Vec<Sweep>,
+    points: BTreeMap<Choice, Point>,
 }
 
 /// One cell's point in the sweep: its environment and hyperparameters.
@@ -147,36 +191,44 @@ pub(crate) struct SweepPoint {
     pub hyper: CellHyper,
 }
 
+/// What a pipeline's hyperparameters are checked against: its file (for errors), the grid's line
+/// and sections, and the (algorithm, variant) pairs of its cells.
+pub(crate) struct PlanGrid<'a> {
+    pub file: &'a Path,
+    pub line: &'a Line,
+    pub sections: &'a [String],
+    pub cells: &'a [(Algo, Option<Variant>)],
+}
+
 impl HyperPlan {
     /// Validates the overrides and the sweeps of a pipeline: every section, every swept value,
-    /// every combination of swept values, and (where a cell is shielded) the shield on every
-    /// section of the grid. `protects`: whether any cell runs behind the shield.
+    /// every combination of swept values and every point a cell reads, and (where a cell is
+    /// shielded) the shield on every section of the grid. `document` is the pipeline file's
+    /// TOML, whose sections the swept values go into.
     pub(crate) fn new(
-        file: &Path,
+        grid: &PlanGrid,
+        document: &toml::Table,
         env: &EnvConfig,
         hyper: &HyperSettings,
         sweep: &toml::Table,
-        line: &Line,
-        sections: &[String],
-        protects: bool,
     ) -> Result<HyperPlan, PipelineError> {
         let err = |key: String, problem: String| PipelineError::Invalid {
-            file: file.to_path_buf(),
+            file: grid.file.to_path_buf(),
             key,
             problem,
         };
         let at = |p: Problem| err(p.key, p.problem);
-        let base = SweepSettings {
-            env: env.clone(),
-            hyper: hyper.clone(),
-        };
-        let shield = base.hyper.check().map_err(at)?;
+        let base = SweepSettings::new(document, env, hyper);
+        let config = HyperConfig::try_from(&base.hyper).map_err(at)?;
         let checker = SectionChecker {
-            line,
-            sections,
-            protects,
+            line: grid.line,
+            sections: grid.sections,
+            protects: grid
+                .cells
+                .iter()
+                .any(|&(algo, variant)| protected(algo, variant)),
         };
-        checker.check(&base.env, &shield).map_err(at)?;
+        checker.check(&base.env, &config.shield).map_err(at)?;
         let mut flat = BTreeMap::new();
         flatten_sweep("", sweep, &mut flat).map_err(|(key, p)| err(key, p))?;
         let mut sweeps = Vec::new();
@@ -222,56 +274,85 @@ impl HyperPlan {
                 base_label: label(base.get(key).as_ref()),
             });
         }
-        let plan = HyperPlan { base, sweeps };
-        plan.check_combinations(&checker)
+        let mut plan = HyperPlan {
+            sweeps,
+            points: BTreeMap::new(),
+        };
+        plan.resolve_points(&base, grid.cells, &checker)
             .map_err(|(key, p)| err(key, p))?;
         Ok(plan)
     }
 
-    /// Every combination of swept values, validated like the overrides they stand for; the
+    /// Resolves every combination of swept values (validated like the overrides they stand
+    /// for, even where no cell reads them all) and every point a cell of `cells` stands on; the
     /// error names the swept value (one sweep) or the combination (several).
-    fn check_combinations(&self, checker: &SectionChecker) -> Result<(), (String, String)> {
-        if self.sweeps.is_empty() {
-            return Ok(()); // the base was checked on its own
+    fn resolve_points(
+        &mut self,
+        base: &SweepSettings,
+        cells: &[(Algo, Option<Variant>)],
+        checker: &SectionChecker,
+    ) -> Result<(), (String, String)> {
+        let mut choices = self.product(|_| true);
+        for &(algo, variant) in cells {
+            choices.extend(self.product(|sw| reads_key(&sw.key, algo, variant)));
         }
         let mut seen = BTreeSet::new();
-        for choice in self.product(|_| true) {
-            let s = self.settings(&choice);
-            let blame = |p: Problem| match self.sweeps.as_slice() {
-                [one] => (
-                    format!("grid.sweep.\"{}\"[{}]", one.key, choice[0].unwrap_or(0)),
-                    format!("{}: {}", p.key, p.problem),
-                ),
-                _ => {
-                    let combo: Vec<String> = self
-                        .sweeps
-                        .iter()
-                        .zip(&choice)
-                        .map(|(sw, c)| format!("{} = {}", sw.key, sw.labels[c.unwrap_or(0)]))
-                        .collect();
-                    (
-                        "grid.sweep".to_string(),
-                        format!(
-                            "the combination {}: {}: {}",
-                            combo.join(", "),
-                            p.key,
-                            p.problem
-                        ),
-                    )
-                }
-            };
-            let shield = s.hyper.check().map_err(blame)?;
-            // The shield per section is the expensive check: once per distinct (env, shield).
-            if seen.insert(format!("{:?}{:?}", s.env, shield)) {
-                checker.check(&s.env, &shield).map_err(blame)?;
+        for choice in choices {
+            if self.points.contains_key(&choice) {
+                continue;
             }
+            let s = self.settings(base, &choice);
+            let blame = |p: Problem| self.blame(&choice, p);
+            let config = HyperConfig::try_from(&s.hyper).map_err(blame)?;
+            // The shield per section is the expensive check: once per distinct (env, shield).
+            if seen.insert(format!("{:?}{:?}", s.env, config.shield)) {
+                checker.check(&s.env, &config.shield).map_err(blame)?;
+            }
+            let point = Point {
+                env: s.env,
+                hyper: s.hyper,
+                config: Arc::new(config),
+            };
+            self.points.insert(choice, point);
         }
         Ok(())
     }
 
+    /// Where a problem of the point `choice` is reported: at the swept value (one sweep), at
+    /// `grid.sweep` naming the combination (several), or at its own key (no sweep: the base).
+    fn blame(&self, choice: &[Option<usize>], p: Problem) -> (String, String) {
+        match self.sweeps.as_slice() {
+            [] => (p.key, p.problem),
+            [one] => (
+                format!("grid.sweep.\"{}\"[{}]", one.key, choice[0].unwrap_or(0)),
+                format!("{}: {}", p.key, p.problem),
+            ),
+            _ => {
+                let combo: Vec<String> = self
+                    .sweeps
+                    .iter()
+                    .zip(choice)
+                    .map(|(sw, c)| {
+                        let label = c.map_or(&sw.base_label, |i| &sw.labels[i]);
+                        format!("{} = {label}", sw.key)
+                    })
+                    .collect();
+                (
+                    "grid.sweep".to_string(),
+                    format!(
+                        "the combination {}: {}: {}",
+                        combo.join(", "),
+                        p.key,
+                        p.problem
+                    ),
+                )
+            }
+        }
+    }
+
     /// Index choices over the sweeps: every value where `applies(sweep)`, else the base (`None`).
-    fn product(&self, applies: impl Fn(&Sweep) -> bool) -> Vec<Vec<Option<usize>>> {
-        let mut out: Vec<Vec<Option<usize>>> = vec![Vec::new()];
+    fn product(&self, applies: impl Fn(&Sweep) -> bool) -> Vec<Choice> {
+        let mut out: Vec<Choice> = vec![Vec::new()];
         for sweep in &self.sweeps {
             let options: Vec<Option<usize>> = if applies(sweep) {
                 (0..sweep.values.len()).map(Some).collect()
@@ -292,8 +373,8 @@ impl HyperPlan {
         out
     }
 
-    fn settings(&self, choice: &[Option<usize>]) -> SweepSettings {
-        let mut s = self.base.clone();
+    fn settings(&self, base: &SweepSettings, choice: &[Option<usize>]) -> SweepSettings {
+        let mut s = base.clone();
         for (sweep, c) in self.sweeps.iter().zip(choice) {
             if let Some(i) = *c {
                 if s.set(&sweep.key, &sweep.values[i]).is_err() {
@@ -305,12 +386,13 @@ impl HyperPlan {
     }
 
     /// The settings of every cell of (`algo`, `variant`) for one (section, seed): one per
-    /// combination of the swept values the cell reads, in sweep order.
+    /// combination of the swept values the cell reads, in sweep order, each resolved when the
+    /// plan was built.
     pub(crate) fn cells_for(&self, algo: Algo, variant: Option<Variant>) -> Vec<SweepPoint> {
         self.product(|sw| reads_key(&sw.key, algo, variant))
             .into_iter()
             .map(|choice| {
-                let s = self.settings(&choice);
+                let point = &self.points[&choice];
                 let partitions = self
                     .sweeps
                     .iter()
@@ -321,8 +403,14 @@ impl HyperPlan {
                     })
                     .collect();
                 SweepPoint {
-                    hyper: s.hyper.for_cell(algo, variant, partitions),
-                    env: s.env,
+                    hyper: CellHyper::new(
+                        &point.hyper,
+                        Arc::clone(&point.config),
+                        algo,
+                        variant,
+                        partitions,
+                    ),
+                    env: point.env.clone(),
                 }
             })
             .collect()

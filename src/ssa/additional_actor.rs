@@ -138,7 +138,7 @@ impl Trajectory {
     }
 }
 
-/// Default gradient steps per behaviour-cloning update (see [`ImitationSettings::updates`]).
+/// Default gradient steps per behaviour-cloning update (see [`ImitationParams::updates`]).
 pub const UPDATES: u32 = 1;
 
 /// What mu-hat's imitation error on a kept trajectory is compared with (see the module docs).
@@ -163,10 +163,11 @@ impl DeployRule {
     }
 }
 
-/// Additional-actor settings as written in a pipeline (all optional).
+/// The additional actor's parameters before [`ImitationConfig::new`] checks them. A pipeline
+/// writes them as `[ssa.imitation]` (`crate::ssa::settings::ImitationSettings`).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct ImitationSettings {
+pub struct ImitationParams {
     /// `N-hat`: whole trajectories D-hat keeps (no published value).
     pub capacity: u32,
     /// `|B-hat|`: trajectories per behaviour-cloning minibatch (table1: 10).
@@ -203,9 +204,9 @@ pub struct ImitationSettings {
     pub fresh_episode_check: bool,
 }
 
-impl Default for ImitationSettings {
+impl Default for ImitationParams {
     fn default() -> Self {
-        ImitationSettings {
+        ImitationParams {
             capacity: 20,
             batch_trajectories: 10,
             lr_factor: 5.0,
@@ -240,7 +241,7 @@ pub struct ImitationConfig {
 }
 
 impl ImitationConfig {
-    pub fn new(s: &ImitationSettings) -> Result<ImitationConfig, ImitationError> {
+    pub fn new(s: &ImitationParams) -> Result<ImitationConfig, ImitationError> {
         let bad = |key, problem: String| Err(ImitationError::Config { key, problem });
         if s.capacity == 0 {
             return bad("capacity", "must be at least 1".into());
@@ -313,7 +314,7 @@ impl ImitationConfig {
         n.is_multiple_of(self.every_agent_updates)
     }
 
-    /// Whether a passed check is confirmed on fresh episodes (see [`ImitationSettings`]).
+    /// Whether a passed check is confirmed on fresh episodes (see [`ImitationParams`]).
     pub fn fresh_episode_check(&self) -> bool {
         self.fresh_episode_check
     }
@@ -326,7 +327,7 @@ impl ImitationConfig {
 
 impl Default for ImitationConfig {
     fn default() -> Self {
-        ImitationConfig::new(&ImitationSettings::default()).expect("defaults are valid")
+        ImitationConfig::new(&ImitationParams::default()).expect("defaults are valid")
     }
 }
 
@@ -592,11 +593,11 @@ mod tests {
     use rand_core::SeedableRng;
 
     fn config(capacity: u32, batch: u32, min: u32) -> ImitationConfig {
-        ImitationConfig::new(&ImitationSettings {
+        ImitationConfig::new(&ImitationParams {
             capacity,
             batch_trajectories: batch,
             deploy_min_trajectories: min,
-            ..ImitationSettings::default()
+            ..ImitationParams::default()
         })
         .unwrap()
     }
@@ -774,12 +775,12 @@ mod tests {
     }
 
     fn epsilon_rule(capacity: u32, min: u32) -> ImitationConfig {
-        ImitationConfig::new(&ImitationSettings {
+        ImitationConfig::new(&ImitationParams {
             capacity,
             batch_trajectories: min,
             deploy_min_trajectories: min,
             deploy_rule: DeployRule::EpsilonHat,
-            ..ImitationSettings::default()
+            ..ImitationParams::default()
         })
         .unwrap()
     }
@@ -885,12 +886,12 @@ mod tests {
     /// steps on the same whole trajectories, each at `lr_factor x actor_lr`.
     #[test]
     fn one_bc_update_is_many_gradient_steps_on_one_minibatch() {
-        let c = ImitationConfig::new(&ImitationSettings {
+        let c = ImitationConfig::new(&ImitationParams {
             capacity: 6,
             batch_trajectories: 3,
             deploy_min_trajectories: 1,
             updates: 7,
-            ..ImitationSettings::default()
+            ..ImitationParams::default()
         })
         .unwrap();
         let mut d = BestTrajectories::new(&c);
@@ -940,38 +941,38 @@ mod tests {
 
     #[test]
     fn bad_settings_name_their_key() {
-        let ok = ImitationSettings::default();
+        let ok = ImitationParams::default();
         let cases = [
-            (ImitationSettings { capacity: 0, ..ok }, "capacity"),
+            (ImitationParams { capacity: 0, ..ok }, "capacity"),
             (
-                ImitationSettings {
+                ImitationParams {
                     batch_trajectories: 21,
                     ..ok
                 },
                 "batch_trajectories",
             ),
             (
-                ImitationSettings {
+                ImitationParams {
                     lr_factor: 0.0,
                     ..ok
                 },
                 "lr_factor",
             ),
             (
-                ImitationSettings {
+                ImitationParams {
                     epsilon_hat: f64::NAN,
                     ..ok
                 },
                 "epsilon_hat",
             ),
             (
-                ImitationSettings {
+                ImitationParams {
                     deploy_min_trajectories: 0,
                     ..ok
                 },
                 "deploy_min_trajectories",
             ),
-            (ImitationSettings { updates: 0, ..ok }, "updates"),
+            (ImitationParams { updates: 0, ..ok }, "updates"),
         ];
         for (s, key) in cases {
             match ImitationConfig::new(&s) {
@@ -980,20 +981,20 @@ mod tests {
             }
         }
         assert!((ImitationConfig::default().lr(1e-5) - 5e-5).abs() < 1e-12);
-        assert!(toml::from_str::<ImitationSettings>("capacity = 30\nepsilon_hat = 0.02").is_ok());
-        let rule: ImitationSettings = toml::from_str("deploy_rule = \"epsilon-hat\"").unwrap();
+        assert!(toml::from_str::<ImitationParams>("capacity = 30\nepsilon_hat = 0.02").is_ok());
+        let rule: ImitationParams = toml::from_str("deploy_rule = \"epsilon-hat\"").unwrap();
         assert_eq!(rule.deploy_rule, DeployRule::EpsilonHat);
         assert_eq!(
-            ImitationSettings::default().deploy_rule,
+            ImitationParams::default().deploy_rule,
             DeployRule::BeatsActor
         );
         assert!(DeployRule::ALL.iter().all(|r| {
             let text = format!("deploy_rule = \"{}\"", r.as_str());
-            toml::from_str::<ImitationSettings>(&text)
+            toml::from_str::<ImitationParams>(&text)
                 .unwrap()
                 .deploy_rule
                 == *r
         }));
-        assert!(toml::from_str::<ImitationSettings>("capacty = 30").is_err());
+        assert!(toml::from_str::<ImitationParams>("capacty = 30").is_err());
     }
 }

@@ -19,7 +19,7 @@
 //! behind the shield (and the tree, for `ssa`, which then looks ahead with that same deterministic
 //! policy, [`DeployedProposer`], not with exploration samples); a `drl` execution episode is not
 //! cut at an overspeed, which is counted instead. Training keeps the per-step records of every
-//! `record_training_every`-th episode, execution of every episode.
+//! `record_every`-th episode, execution of every episode.
 //!
 //! Wiring: [`crate::shield::Shield`] is the tree's [`SafetyOracle`] (mirroring `Shield::check`),
 //! [`AgentProposer`] is its [`Proposer`] (one batched forward per tree level), [`MlpActor`] is
@@ -43,8 +43,8 @@ use crate::ssa::additional_actor::{
     DeploymentCheck, ImitationActor, ImitationConfig, Trajectory, TrajectoryErrors,
 };
 use crate::ssa::searching_tree::{
-    search, LeafValue, Proposer, SafetyOracle, SearchConfig, SearchError, SearchRequest,
-    SearchSettings,
+    search, LeafValue, Proposer, SafetyOracle, SearchConfig, SearchError, SearchParams,
+    SearchRequest,
 };
 use crate::ssa::training::{ObsNormalizer, TrainingConfig, TrainingError, OBS_DIM};
 
@@ -166,7 +166,7 @@ impl Proposer for DeployedProposer<'_> {
 /// The tree's settings for execution with a deterministic proposer: width 1, the same discount
 /// and depth rule (see [`DeployedProposer`]).
 pub fn execution_search(training: &SearchConfig) -> SearchConfig {
-    SearchConfig::new(&SearchSettings {
+    SearchConfig::new(&SearchParams {
         width: 1,
         discount: training.discount(),
         depth: training.depth(),
@@ -286,7 +286,7 @@ pub struct SsaConfig {
     /// cores).
     pub imitation_hidden: Vec<usize>,
     /// Keep the per-step records of every this-many-th training episode (0: none).
-    pub record_training_every: u32,
+    pub record_every: u32,
     /// Actions driven behind the shield before the first training episode (`ssa`: the
     /// trajectory is offered to D-hat like a training episode's; not in the paper, see
     /// [`settings::Demonstration`]). The caller solves them; this module does not know how.
@@ -333,7 +333,7 @@ impl Default for SsaConfig {
             search: SearchConfig::default(),
             imitation: ImitationConfig::default(),
             imitation_hidden: crate::agents::PAPER_HIDDEN.to_vec(),
-            record_training_every: 50,
+            record_every: 50,
             demonstration: None,
             leaf_value: None,
         }
@@ -758,8 +758,7 @@ pub fn run(
             return Err(SsaError::Interrupted);
         }
         agent.reset_episode();
-        let record = config.record_training_every > 0
-            && episode.is_multiple_of(config.record_training_every);
+        let record = config.record_every > 0 && episode.is_multiple_of(config.record_every);
         let mut result = EpisodeResult::new(true, episode);
         let mut trajectory = Trajectory::new(OBS_DIM, u64::from(episode));
         let mut learning = LearningStats::new();
@@ -839,7 +838,7 @@ pub fn run(
             total_steps += 1;
             let mut lap = PhaseTimes::lap(&mut phases.bookkeeping_s, bookkeeping);
             let t = &config.training;
-            if total_steps > t.warmup_steps && total_steps.is_multiple_of(t.update_every) {
+            if total_steps > t.warmup_steps && total_steps.is_multiple_of(t.t_up) {
                 learning.add(&agent.update());
                 lap = PhaseTimes::lap(&mut phases.agent_update_s, lap);
                 phases.agent_updates += 1;
@@ -924,7 +923,7 @@ pub fn run(
 }
 
 /// The out-of-sample confirmation of a passed deployment check
-/// ([`additional_actor::ImitationSettings::fresh_episode_check`]): one fresh noise-free episode
+/// ([`additional_actor::ImitationParams::fresh_episode_check`]): one fresh noise-free episode
 /// of each candidate behind the shield and the tree, as execution runs it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FreshEpisodeCheck {
@@ -1341,7 +1340,7 @@ mod tests {
                 ..TrainingConfig::default()
             },
             execution_episodes: 1,
-            imitation: ImitationConfig::new(&crate::ssa::additional_actor::ImitationSettings {
+            imitation: ImitationConfig::new(&crate::ssa::additional_actor::ImitationParams {
                 capacity,
                 batch_trajectories: 2,
                 deploy_min_trajectories: 2,

@@ -23,7 +23,7 @@
 //!   the tree always returns an action the oracle accepted.
 //! - Ties in `eq:safeac` go to the first candidate in `A'` order.
 //! - Not in the paper, off by default: a leaf's value may add an estimate of the return from
-//!   its state on ([`LeafValue`], `ssa.tree_leaf_value`), weighted like a child:
+//!   its state on ([`LeafValue`], `ssa.tree.leaf_value`), weighted like a child:
 //!   `r_ex = r_si + discount * V(s)`, and a leaf without an estimate is pruned. Without it a
 //!   root is scored by the few steps within the horizon alone, where a full brake earns its
 //!   regenerated energy and the traction that wins the speed back lies beyond the leaves.
@@ -68,7 +68,7 @@ pub trait Proposer {
 }
 
 /// An estimate of the return (reward units) from a state on to the end of the episode, for
-/// the leaves of the tree (`ssa.tree_leaf_value`; not in the paper). The caller builds it; this
+/// the leaves of the tree (`ssa.tree.leaf_value`; not in the paper). The caller builds it; this
 /// module does not know how.
 pub trait LeafValue: Send + Sync + std::fmt::Debug {
     /// `None` where there is no estimate: the leaf is pruned like one that cannot go on.
@@ -86,10 +86,11 @@ pub enum DepthRule {
     Fixed { levels: u32 },
 }
 
-/// Searching-tree settings as written in a pipeline (all optional, paper defaults).
+/// The searching tree's parameters before [`SearchConfig::new`] checks them (paper defaults). A
+/// pipeline writes them as `[ssa.tree]` (`crate::ssa::settings::TreeSettings`).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct SearchSettings {
+pub struct SearchParams {
     /// Expansion width W: actions proposed per node.
     pub width: u32,
     /// Weight of the children's mean return in `eq:treereturn` (the paper's 0.9).
@@ -97,9 +98,9 @@ pub struct SearchSettings {
     pub depth: DepthRule,
 }
 
-impl Default for SearchSettings {
+impl Default for SearchParams {
     fn default() -> Self {
-        SearchSettings {
+        SearchParams {
             width: 3,
             discount: 0.9,
             depth: DepthRule::NextUpdate { t_up: 5 },
@@ -142,7 +143,7 @@ pub struct SearchConfig {
 impl SearchConfig {
     /// Checks `settings`: width >= 1, discount in [0, 1], `t_up >= 1`, and at most
     /// [`MAX_LEAVES_PER_CANDIDATE`] leaves per candidate at the deepest the rule allows.
-    pub fn new(settings: &SearchSettings) -> Result<SearchConfig, SearchError> {
+    pub fn new(settings: &SearchParams) -> Result<SearchConfig, SearchError> {
         let bad = |key, problem: String| Err(SearchError::Config { key, problem });
         if settings.width == 0 {
             return bad("width", "must be at least 1".into());
@@ -208,7 +209,7 @@ impl SearchConfig {
 
 impl Default for SearchConfig {
     fn default() -> Self {
-        SearchConfig::new(&SearchSettings::default()).expect("the paper's settings are valid")
+        SearchConfig::new(&SearchParams::default()).expect("the paper's settings are valid")
     }
 }
 
@@ -663,7 +664,7 @@ mod tests {
     }
 
     fn config(width: u32, depth: DepthRule) -> SearchConfig {
-        SearchConfig::new(&SearchSettings {
+        SearchConfig::new(&SearchParams {
             width,
             discount: 0.9,
             depth,
@@ -755,32 +756,32 @@ mod tests {
 
     #[test]
     fn bad_settings_name_their_key() {
-        let ok = SearchSettings::default();
+        let ok = SearchParams::default();
         let cases = [
-            (SearchSettings { width: 0, ..ok }, "width"),
+            (SearchParams { width: 0, ..ok }, "width"),
             (
-                SearchSettings {
+                SearchParams {
                     discount: 1.5,
                     ..ok
                 },
                 "discount",
             ),
             (
-                SearchSettings {
+                SearchParams {
                     discount: f64::NAN,
                     ..ok
                 },
                 "discount",
             ),
             (
-                SearchSettings {
+                SearchParams {
                     depth: DepthRule::NextUpdate { t_up: 0 },
                     ..ok
                 },
                 "depth.next-update.t_up",
             ),
             (
-                SearchSettings {
+                SearchParams {
                     width: 10,
                     depth: DepthRule::Fixed { levels: 7 },
                     ..ok
@@ -794,11 +795,11 @@ mod tests {
                 other => panic!("{key}: expected a config error, got {other:?}"),
             }
         }
-        let parsed: SearchSettings =
+        let parsed: SearchParams =
             toml::from_str("width = 2\ndiscount = 0.5\ndepth = { fixed = { levels = 3 } }")
                 .unwrap();
         assert_eq!(parsed.depth, DepthRule::Fixed { levels: 3 });
-        assert!(toml::from_str::<SearchSettings>("widht = 2").is_err());
+        assert!(toml::from_str::<SearchParams>("widht = 2").is_err());
     }
 
     #[test]
@@ -957,7 +958,7 @@ mod tests {
         }
     }
 
-    /// `ssa.tree_leaf_value`: a leaf adds `discount * V(s)` to its reward, so a value of the
+    /// `ssa.tree.leaf_value`: a leaf adds `discount * V(s)` to its reward, so a value of the
     /// rest of the section can overturn the horizon's choice (here the best one-step reward,
     /// the strongest brake: its regeneration); a leaf without an estimate is pruned, and with
     /// every leaf pruned the choice falls back to the one-step reward.

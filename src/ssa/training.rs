@@ -19,7 +19,7 @@ pub struct TrainingConfig {
     /// Environment steps collected (with exploration) before the first update.
     pub warmup_steps: u64,
     /// Update frequency t_up: one update every this many environment steps.
-    pub update_every: u64,
+    pub t_up: u64,
     /// Rewards are multiplied by this before entering the replay buffer (1 = the paper's
     /// rewards; episode records always report unscaled returns).
     pub reward_scale: f32,
@@ -38,7 +38,7 @@ impl Default for TrainingConfig {
         TrainingConfig {
             episodes: 500,
             warmup_steps: 1000,
-            update_every: 5,
+            t_up: 5,
             reward_scale: DEFAULT_REWARD_SCALE,
         }
     }
@@ -60,8 +60,8 @@ impl TrainingConfig {
         if self.episodes == 0 {
             return bad("episodes", "must be at least 1".into());
         }
-        if self.update_every == 0 {
-            return bad("update_every", "must be at least 1".into());
+        if self.t_up == 0 {
+            return bad("t_up", "must be at least 1".into());
         }
         if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
             return bad(

@@ -86,17 +86,17 @@ fn ssa_config(ctx: &CellContext) -> SsaConfig {
     config
 }
 
-/// `ssa.demonstration = "optimal"`: the optimal-control baseline in the cell's environment, one
+/// `ssa.demonstration.kind = "optimal"`: the optimal-control baseline in the cell's environment, one
 /// run per copy: its profile at the scheduled time (the fastest where the schedule is below it);
 /// or profiles at the running times of [`spread_extra_s`] around it; or, after the first copy,
 /// its feedback policy driven with noise behind `shield` ([`dart_run`], seeded by `seed`); pinned
-/// in D-hat with `ssa.demonstration_kept`.
+/// in D-hat with `ssa.demonstration.kept`.
 fn demonstration(
     ctx: &CellContext,
     shield: &Shield,
     seed: u64,
 ) -> Result<Option<Demonstrated>, RunnerError> {
-    let keys = ctx.config.hyper.demonstration();
+    let keys = ctx.config.hyper.config().ssa.demonstration;
     if keys.kind == Demonstration::None {
         return Ok(None);
     }
@@ -150,17 +150,17 @@ fn demonstration(
     }))
 }
 
-/// `ssa.tree_leaf_value = "optimal"` for an `ssa` cell: the DP of the cell's environment with
+/// `ssa.tree.leaf_value = "optimal"` for an `ssa` cell: the DP of the cell's environment with
 /// the reward's per-step terms as its objective, at the price of time of its optimum at the
 /// schedule (the fastest run's where the schedule is below it); `None` otherwise.
 fn leaf_value(
     ctx: &CellContext,
     variant: Variant,
 ) -> Result<Option<Arc<dyn LeafValue>>, RunnerError> {
-    if variant != Variant::Ssa || ctx.config.hyper.tree_leaf_value() == TreeLeafValue::None {
+    if variant != Variant::Ssa || ctx.config.hyper.config().ssa.leaf_value == TreeLeafValue::None {
         return Ok(None);
     }
-    let failed = |e: OptimalError| RunnerError::Failed(format!("ssa.tree_leaf_value: {e}"));
+    let failed = |e: OptimalError| RunnerError::Failed(format!("ssa.tree.leaf_value: {e}"));
     let config = OptimalConfig {
         env: ctx.config.env.clone(),
         objective: Objective::Reward,
@@ -186,7 +186,7 @@ impl LeafValue for RewardToGo {
     }
 }
 
-/// The DP policy that drives and labels the DART copies (`ssa.demonstration_expert`).
+/// The DP policy that drives and labels the DART copies (`ssa.demonstration.expert`).
 enum Expert<'a> {
     Feedback(Feedback<'a>),
     OnTime(OnTimeFeedback<'a>),
@@ -206,7 +206,7 @@ impl Expert<'_> {
 /// The stream of the agent seed the demonstration's noise is drawn from (none of the agent's).
 const DEMONSTRATION_STREAM: u64 = 0xDA27;
 
-/// DART (Laskey et al., 2017): the DP's feedback policy `expert` (`ssa.demonstration_expert`)
+/// DART (Laskey et al., 2017): the DP's feedback policy `expert` (`ssa.demonstration.expert`)
 /// driven from rest behind the shield with N(0, noise^2) added to each action (clamped to
 /// [-1, 1]), each step labelled with the policy's own action at the state reached (as the
 /// shield would let it through), so a clone learns what the optimum does beside its path. Where
@@ -242,7 +242,7 @@ fn dart_run(
 }
 
 /// `copies` running times evenly spaced over the schedule +- `spread_s`, as seconds beyond the
-/// schedule, earliest first (`ssa.demonstration_spread_s`; at least two copies).
+/// schedule, earliest first (`ssa.demonstration.spread_s`; at least two copies).
 fn spread_extra_s(copies: u32, spread_s: f64) -> Vec<f64> {
     let last = f64::from(copies.max(2) - 1);
     (0..copies)
@@ -264,8 +264,10 @@ impl LearnedRunner {
     fn agent(&self, hyper: &CellHyper, seed: u64) -> Result<Box<dyn Agent>, RunnerError> {
         let backend = hyper.backend();
         match self.algo {
-            Algo::Ddpg => crate::agents::ddpg_on(hyper.ddpg_config(), OBS_DIM, seed, backend),
-            _ => crate::agents::sac_on(hyper.sac_config(), OBS_DIM, seed, backend),
+            Algo::Ddpg => {
+                crate::agents::ddpg_on(hyper.config().ddpg.clone(), OBS_DIM, seed, backend)
+            }
+            _ => crate::agents::sac_on(hyper.config().sac.clone(), OBS_DIM, seed, backend),
         }
         .map_err(RunnerError::Failed)
     }
@@ -278,7 +280,7 @@ impl LearnedRunner {
         let mut agent = self.agent(hyper, agent_seed)?;
         // A `drl` cell carries no `[shield]`: it steps through the default shield, whose
         // verdicts it ignores.
-        let shield = Shield::new(ctx.env, &hyper.shield_config())
+        let shield = Shield::new(ctx.env, &hyper.config().shield)
             .map_err(|e| RunnerError::Failed(e.to_string()))?;
         let mut config = ssa_config(ctx);
         if variant == Variant::Ssa {
@@ -534,7 +536,7 @@ pub(super) fn execute_trained(
     agent
         .restore(&actor.checkpoint)
         .map_err(RunnerError::Failed)?;
-    let shield = Shield::new(ctx.env, &ctx.config.hyper.shield_config())
+    let shield = Shield::new(ctx.env, &ctx.config.hyper.config().shield)
         .map_err(|e| RunnerError::Failed(e.to_string()))?;
     let stop = || ctx.stop.load(Ordering::Relaxed);
     let episodes = ctx.config.execution_episodes;
@@ -654,7 +656,7 @@ mod tests {
     #[test]
     fn the_dp_leaf_value_charges_a_brake_for_the_speed_it_loses() {
         use crate::ssa::searching_tree::{
-            search, DepthRule, PerState, SearchConfig, SearchRequest, SearchSettings,
+            search, DepthRule, PerState, SearchConfig, SearchParams, SearchRequest,
         };
         let line = Line::shipped();
         let section = line.section("down-6").unwrap();
@@ -710,7 +712,7 @@ mod tests {
         let candidates = shield.safe_actions(&s);
         type Policy<'a> = PerState<Box<dyn FnMut(&EnvState) -> f64 + 'a>>;
         let choose = |discount, leaf_value: Option<&dyn LeafValue>, proposer: &mut Policy| {
-            let tree = SearchConfig::new(&SearchSettings {
+            let tree = SearchConfig::new(&SearchParams {
                 width: 1,
                 discount,
                 depth: DepthRule::NextUpdate { t_up: 5 },
