@@ -886,15 +886,19 @@ fn experiment_pipelines_are_the_papers_grids() {
     }
 }
 
-/// Every committed pipeline file (`pipelines/**/*.toml`, but the line files) still parses.
+/// Every committed pipeline file (`pipelines/**/*.toml`) still parses; the line files and the
+/// shipped step costs of `plan` are not pipelines.
 #[test]
 fn every_committed_pipeline_parses() {
     fn walk(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+        let not_pipelines = [Path::new("pipelines/calibration/step-costs.toml")];
         for entry in std::fs::read_dir(dir).unwrap().flatten() {
             let path = entry.path();
             if path.is_dir() && !path.ends_with("lines") {
                 walk(&path, out);
-            } else if path.extension().is_some_and(|e| e == "toml") {
+            } else if path.extension().is_some_and(|e| e == "toml")
+                && !not_pipelines.contains(&path.as_path())
+            {
                 out.push(path);
             }
         }
