@@ -110,7 +110,7 @@ struct Trainer<'a> {
 /// One training episode in progress: its record, its trajectory tr_j and its diagnostics.
 struct TrainingEpisode {
     result: EpisodeResult,
-    /// Keep the per-step records (every `record_training_every`-th episode).
+    /// Keep the per-step records (every `record_every`-th episode).
     keep_steps: bool,
     trajectory: Trajectory,
     learning: LearningStats,
@@ -186,7 +186,7 @@ impl<'a> Trainer<'a> {
         phases: &mut PhaseTimes,
     ) -> Result<EpisodeResult, SsaError> {
         self.agent.reset_episode();
-        let every = self.config.record_training_every;
+        let every = self.config.record_every;
         let mut ep = TrainingEpisode {
             result: EpisodeResult::new(true, episode),
             keep_steps: every > 0 && episode.is_multiple_of(every),
@@ -308,13 +308,13 @@ impl<'a> Trainer<'a> {
         Ok(overspeed_ends)
     }
 
-    /// Algorithm 2's updates after a step: the agent's every `update_every` steps after the
+    /// Algorithm 2's updates after a step: the agent's every `t_up` steps after the
     /// warm-up (`eq:ytarget`, `eq:qtarget`, the actor's gradient, the soft updates), and for
     /// `ssa` then mu-hat's behaviour cloning on D-hat (`eq:addup`) where the imitation settings
     /// ask for it after that many agent updates.
     fn update(&mut self, learning: &mut LearningStats, phases: &mut PhaseTimes) {
         let t = &self.config.training;
-        if !(self.total_steps > t.warmup_steps && self.total_steps.is_multiple_of(t.update_every)) {
+        if !(self.total_steps > t.warmup_steps && self.total_steps.is_multiple_of(t.t_up)) {
             return;
         }
         learning.add(&phases.time(Phase::AgentUpdate, || self.agent.update()));
@@ -536,7 +536,7 @@ mod tests {
                 ..TrainingConfig::default()
             },
             execution_episodes: 1,
-            imitation: ImitationConfig::new(&crate::ssa::additional_actor::ImitationSettings {
+            imitation: ImitationConfig::new(&crate::ssa::additional_actor::ImitationParams {
                 capacity,
                 batch_trajectories: 2,
                 deploy_min_trajectories: 2,

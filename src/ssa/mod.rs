@@ -19,7 +19,7 @@
 //! behind the shield (and the tree, for `ssa`, which then looks ahead with that same deterministic
 //! policy, [`DeployedProposer`], not with exploration samples); a `drl` execution episode is not
 //! cut at an overspeed, which is counted instead. Training keeps the per-step records of every
-//! `record_training_every`-th episode, execution of every episode.
+//! `record_every`-th episode, execution of every episode.
 //!
 //! Wiring: [`crate::shield::Shield`] is the tree's [`SafetyOracle`] (mirroring `Shield::check`),
 //! [`AgentProposer`] is its [`Proposer`] (one batched forward per tree level), [`MlpActor`] is
@@ -119,7 +119,7 @@ pub struct SsaConfig {
     /// cores).
     pub imitation_hidden: Vec<usize>,
     /// Keep the per-step records of every this-many-th training episode (0: none).
-    pub record_training_every: u32,
+    pub record_every: u32,
     /// Actions driven behind the shield before the first training episode (`ssa`: the
     /// trajectory is offered to D-hat like a training episode's; not in the paper, see
     /// [`settings::Demonstration`]). The caller solves them; this module does not know how.
@@ -166,7 +166,7 @@ impl Default for SsaConfig {
             search: SearchConfig::default(),
             imitation: ImitationConfig::default(),
             imitation_hidden: crate::agents::PAPER_HIDDEN.to_vec(),
-            record_training_every: 50,
+            record_every: 50,
             demonstration: None,
             leaf_value: None,
         }

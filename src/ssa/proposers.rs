@@ -6,7 +6,7 @@
 
 use ndarray::Array2;
 
-use super::searching_tree::{Proposer, SafetyOracle, SearchConfig, SearchSettings};
+use super::searching_tree::{Proposer, SafetyOracle, SearchConfig, SearchParams};
 use super::training::ObsNormalizer;
 use crate::agents::Agent;
 use crate::nn::{Mlp, MlpCache};
@@ -125,7 +125,7 @@ impl Proposer for DeployedProposer<'_> {
 /// The tree's settings for execution with a deterministic proposer: width 1, the same discount
 /// and depth rule (see [`DeployedProposer`]).
 pub fn execution_search(training: &SearchConfig) -> SearchConfig {
-    SearchConfig::new(&SearchSettings {
+    SearchConfig::new(&SearchParams {
         width: 1,
         discount: training.discount(),
         depth: training.depth(),

@@ -219,7 +219,7 @@ pub fn intervention_reason(i: &Intervention) -> String {
 }
 
 /// The out-of-sample confirmation of a passed deployment check
-/// ([`super::additional_actor::ImitationSettings::fresh_episode_check`]): one fresh noise-free episode
+/// ([`super::additional_actor::ImitationParams::fresh_episode_check`]): one fresh noise-free episode
 /// of each candidate behind the shield and the tree, as execution runs it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FreshEpisodeCheck {
