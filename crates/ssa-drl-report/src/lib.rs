@@ -19,6 +19,7 @@ pub mod paper;
 pub mod stats;
 pub mod table;
 pub mod tables;
+mod trace;
 
 use std::path::{Path, PathBuf};
 
