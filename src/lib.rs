@@ -14,6 +14,8 @@
 //! - [`settings`]: a settings problem named by its dotted key, and the checks of written values;
 //! - [`fixtures`]: deterministic action streams and the searching tree's largest case, shared
 //!   by audits, tests and benchmarks;
+//! - [`observation`]: the agent's observation of the state (`eq:stateset`), the one place an
+//!   environment state becomes an agent's input;
 //! - [`shield`]: the post-posed LTL shield (section III.A);
 //! - [`baselines`]: fixed policies and the optimal-control DP;
 //! - [`agents`]: DDPG and SAC (sections II.C and III.C, `table2`);
@@ -32,6 +34,8 @@ pub use ssa_drl_sim::toml_path;
 pub mod settings;
 
 pub mod fixtures;
+
+pub mod observation;
 
 pub mod shield;
 

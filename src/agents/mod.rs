@@ -4,7 +4,7 @@
 //! `eq:Ganoise`).
 //!
 //! Agents see a normalised observation vector of `obs_dim` f32s and emit one action in [-1, 1]
-//! (`eq:actionset`). They know nothing about trains: [`crate::ssa::training::ObsNormalizer`] turns
+//! (`eq:actionset`). They know nothing about trains: [`crate::observation::ObsNormalizer`] turns
 //! an `EnvState` into the observation and [`crate::ssa::run`] runs the off-policy loop. Every agent
 //! owns its seeded `ChaCha8Rng`, so the same seed gives bit-identical weights after N updates
 //! whatever other threads do.

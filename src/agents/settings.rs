@@ -30,7 +30,7 @@ pub struct DdpgSettings {
     pub gamma: f64,
     pub tau: f64,
     /// `ou` (Ornstein-Uhlenbeck, `eq:OUnoise`) or `gaussian` (`eq:Ganoise`).
-    pub noise: Noise,
+    pub noise: NoiseKind,
     pub ou_theta: f64,
     pub ou_sigma: f64,
     pub ou_mu: f64,
@@ -43,7 +43,7 @@ pub struct DdpgSettings {
 /// `gaussian_lambda` keys).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum Noise {
+pub enum NoiseKind {
     Ou,
     Gaussian,
 }
@@ -58,8 +58,10 @@ impl Default for DdpgSettings {
                 sigma,
                 mu,
                 dt,
-            } => (Noise::Ou, (theta, sigma, mu, dt), 0.1),
-            NoiseConfig::Gaussian { lambda } => (Noise::Gaussian, (0.15, 0.2, 0.0, 1.0), lambda),
+            } => (NoiseKind::Ou, (theta, sigma, mu, dt), 0.1),
+            NoiseConfig::Gaussian { lambda } => {
+                (NoiseKind::Gaussian, (0.15, 0.2, 0.0, 1.0), lambda)
+            }
         };
         DdpgSettings {
             hidden: d.hidden.iter().map(|&n| n as i64).collect(),
@@ -82,7 +84,7 @@ impl TryFrom<(&DdpgSettings, Minibatches)> for DdpgConfig {
     type Error = Problem;
 
     fn try_from((s, training): (&DdpgSettings, Minibatches)) -> Checked<DdpgConfig> {
-        let noise = if s.noise == Noise::Ou {
+        let noise = if s.noise == NoiseKind::Ou {
             if !s.ou_mu.is_finite() {
                 return Err(problem("ddpg.ou_mu", format!("{} must be finite", s.ou_mu)));
             }

@@ -9,8 +9,8 @@ use super::nn::spec_macs;
 use super::peak::{fma_peak, FmaPeak};
 use super::{in_us, measure_ns, quantile, rate, Measurement};
 use crate::agents::{Agent, Sac, SacConfig};
+use crate::observation::OBS_DIM;
 use crate::shield::audit::shielded_states;
-use crate::ssa::training::OBS_DIM;
 
 /// Topic `action`: the FMA peak probe ([`fma_peak`]), then get-action latency with the paper's SAC actor (4 x 256, untrained: the cost
 /// does not depend on the weights) on `up-4`: the actor alone, the actor behind the shield
@@ -20,8 +20,8 @@ use crate::ssa::training::OBS_DIM;
 /// nodes) and once with the shield as oracle (its switching rule cuts branches).
 pub(super) fn action_topic() -> Vec<Measurement> {
     use crate::fixtures::WorstCase;
+    use crate::observation::ObsNormalizer;
     use crate::shield::{Shield, ShieldConfig};
-    use crate::ssa::training::ObsNormalizer;
     let _ftz = crate::nn::FlushToZero::new();
     let case = WorstCase::new();
     let shield = Shield::new(&case.env, &ShieldConfig::default()).expect("default shield");
@@ -87,7 +87,7 @@ impl<P: crate::ssa::searching_tree::Proposer> crate::ssa::searching_tree::Propos
 /// each), in GFLOP/s and as a fraction of the measured FMA peak.
 fn tree_measurements(
     agent: &mut Sac,
-    norm: &crate::ssa::training::ObsNormalizer,
+    norm: &crate::observation::ObsNormalizer,
     shield: &crate::shield::Shield,
     peak: Option<f64>,
 ) -> Vec<Measurement> {

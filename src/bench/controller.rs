@@ -3,9 +3,9 @@
 
 use super::{quantile, Measurement};
 use crate::agents::{Agent, Sac, SacConfig};
+use crate::observation::OBS_DIM;
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Line;
-use crate::ssa::training::OBS_DIM;
 
 /// Topic `controller`: [`crate::controller::Controller::act`] per decision over 20 whole episodes
 /// on up-4 with the paper's SAC policy network (4 x 256) made to propose nearly full traction on

@@ -9,7 +9,7 @@ use super::{in_us, measure_ns, quantile, rate, Measurement};
 use crate::agents::{Agent, Ddpg, DdpgConfig, Experience, Sac, SacConfig};
 use crate::fixtures::action_stream;
 use crate::nn::MlpSpec;
-use crate::ssa::training::OBS_DIM;
+use crate::observation::OBS_DIM;
 
 /// A DDPG or SAC agent with the paper's networks and a replay buffer of `n` deterministic random
 /// transitions, ready to be timed.
@@ -212,7 +212,7 @@ pub(super) fn nn_topic() -> Vec<Measurement> {
 /// lines they split an update's time into the kernel's and everything else's (Adam, losses,
 /// narrow input and output layers).
 fn layer_product_measurements(peak: Option<f64>) -> Vec<Measurement> {
-    use crate::nn::gemm::{gemm, Epilogue, Kernel};
+    use crate::nn::kernels::{gemm, Epilogue, Kernel};
     let kernel = Kernel::detect();
     let n = 256;
     let fill = |seed: usize| {
@@ -259,11 +259,11 @@ fn layer_product_measurements(peak: Option<f64>) -> Vec<Measurement> {
 }
 
 /// mu-hat's behaviour-cloning weight gradient (`X^T dY`, 256 x rows x 256: a batch of 10 whole
-/// trajectories of 54 steps, up-4, or 208, up-2) with `k` in blocks of `nn::gemm::K_BLOCK`
+/// trajectories of 54 steps, up-4, or 208, up-2) with `k` in blocks of `nn::kernels::K_BLOCK`
 /// (the default) and in one block, measured alternately in the same run: the ratio is what the
 /// blocking buys on this machine.
 fn k_blocking_measurements(peak: Option<f64>) -> Vec<Measurement> {
-    use crate::nn::gemm::{gemm_in_blocks, Epilogue, Kernel, K_BLOCK};
+    use crate::nn::kernels::{gemm_in_blocks, Epilogue, Kernel, K_BLOCK};
     let kernel = Kernel::detect();
     let mut out = Vec::new();
     for rows in [540, 2080] {

@@ -57,7 +57,7 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
             ("-", "other shard")
         };
         runs += usize::from(what == "run");
-        skipped_failed |= shard.owns(i) && decision == ssa_drl::pipeline::Decision::SkipFailed;
+        skipped_failed |= shard.owns(i) && decision == ssa_drl::pipeline::CellDecision::SkipFailed;
         let rel = dir.strip_prefix(&results).unwrap_or(&dir);
         println!(
             "{what:<5} {why:<44} {:<12} {}",

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 use anyhow::Context;
-use ssa_drl::pipeline::{run_plan, Decision, Outcome, Plan, Rerun, RunOptions, Shard};
+use ssa_drl::pipeline::{run_plan, CellDecision, Outcome, Plan, Rerun, RunOptions, Shard};
 
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
@@ -168,9 +168,9 @@ impl Tally {
         Tally {
             mine: count(&|o| *o != Outcome::OtherShard),
             done: count(&|o| *o == Outcome::Done),
-            skipped: count(&|o| *o == Outcome::Skipped(Decision::SkipDone)),
+            skipped: count(&|o| *o == Outcome::Skipped(CellDecision::SkipDone)),
             failed: count(&|o| matches!(o, Outcome::Failed(_))),
-            failed_before: count(&|o| *o == Outcome::Skipped(Decision::SkipFailed)),
+            failed_before: count(&|o| *o == Outcome::Skipped(CellDecision::SkipFailed)),
             interrupted: count(&|o| *o == Outcome::Interrupted),
             not_started: count(&|o| *o == Outcome::NotStarted),
         }

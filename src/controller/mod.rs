@@ -24,14 +24,14 @@ use sha2::{Digest, Sha256};
 
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Activation, Mlp, MlpCache};
-use crate::shield::{Checked, Envelope, Shield, ShieldConfig, ShieldError, ShieldState};
+use crate::observation::ObsNormalizer;
+use crate::shield::{CheckedStep, Envelope, Shield, ShieldConfig, ShieldError, ShieldState};
 use crate::sim::env::{EnvConfig, TrainEnv};
 use crate::sim::line::Line;
 use crate::ssa::searching_tree::{
     search, DepthRule, SearchConfig, SearchError, SearchParams, SearchRequest,
 };
-use crate::ssa::training::ObsNormalizer;
-use crate::ssa::{intervention_reason, DeployedPolicy, DeployedProposer};
+use crate::ssa::{DeployedPolicy, DeployedProposer};
 
 /// The file format's name and version, in the header's `ssa_drl.format`.
 pub const FORMAT: &str = "ssa-drl-controller/1";
@@ -188,7 +188,7 @@ pub struct Decision {
 pub struct DrivenStep {
     pub state: ShieldState,
     pub decision: Decision,
-    pub checked: Checked,
+    pub checked: CheckedStep,
 }
 
 /// The runtime: load once, then [`Controller::act`] per control cycle.
@@ -491,7 +491,7 @@ impl Controller {
             ));
         }
         let spec = artifact.policy.spec();
-        if spec.input != crate::ssa::training::OBS_DIM
+        if spec.input != crate::observation::OBS_DIM
             || spec.output != expected_outputs(artifact.policy_kind)
         {
             return Err(format!(
@@ -499,7 +499,7 @@ impl Controller {
                 spec.input,
                 spec.output,
                 artifact.policy_kind.as_str(),
-                crate::ssa::training::OBS_DIM,
+                crate::observation::OBS_DIM,
                 expected_outputs(artifact.policy_kind)
             ));
         }
@@ -596,7 +596,7 @@ impl Controller {
         let Some(record) = decision.intervention else {
             return Ok((proposed, ChosenBy::Policy, None));
         };
-        let reason = Some(intervention_reason(&record));
+        let reason = Some(record.reason());
         if protection == Protection::Shield {
             return Ok((decision.action, ChosenBy::Shield, reason));
         }
@@ -657,7 +657,11 @@ impl Controller {
     }
 
     /// The simulator's step for `decision` (what [`Controller::drive`] executes).
-    pub fn step(&self, s: &ShieldState, decision: &Decision) -> Result<Checked, ControllerError> {
+    pub fn step(
+        &self,
+        s: &ShieldState,
+        decision: &Decision,
+    ) -> Result<CheckedStep, ControllerError> {
         self.shield
             .check(s, decision.executed)
             .map_err(|e| ControllerError::Shield(e.into()))

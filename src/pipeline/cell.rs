@@ -193,7 +193,7 @@ pub enum RunReason {
 
 /// What a run would do with a cell.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Decision {
+pub enum CellDecision {
     Run(RunReason),
     /// Finished with this key.
     SkipDone,
@@ -201,15 +201,15 @@ pub enum Decision {
     SkipFailed,
 }
 
-impl Decision {
+impl CellDecision {
     pub fn runs(self) -> bool {
-        matches!(self, Decision::Run(_))
+        matches!(self, CellDecision::Run(_))
     }
 
     /// Two words for `plan`: status and reason.
     pub fn describe(self) -> (&'static str, &'static str) {
         match self {
-            Decision::Run(r) => (
+            CellDecision::Run(r) => (
                 "run",
                 match r {
                     RunReason::New => "new",
@@ -222,8 +222,8 @@ impl Decision {
                     RunReason::Forced => "forced",
                 },
             ),
-            Decision::SkipDone => ("skip", "done"),
-            Decision::SkipFailed => ("skip", "failed before (--rerun-failed retries it)"),
+            CellDecision::SkipDone => ("skip", "done"),
+            CellDecision::SkipFailed => ("skip", "failed before (--rerun-failed retries it)"),
         }
     }
 }
@@ -236,30 +236,30 @@ pub struct Rerun {
 }
 
 /// Decides from the state next to `dir` whether `cell` runs.
-pub fn decide(cell: &Cell, dir: &Path, rerun: Rerun) -> Decision {
+pub fn decide(cell: &Cell, dir: &Path, rerun: Rerun) -> CellDecision {
     let decision = match CellState::read(dir) {
-        None => Decision::Run(RunReason::New),
-        Some(Err(_)) => Decision::Run(RunReason::BadState),
+        None => CellDecision::Run(RunReason::New),
+        Some(Err(_)) => CellDecision::Run(RunReason::BadState),
         Some(Ok(state)) if state.key != cell.key => {
             if state.results_model != RESULTS_MODEL_VERSION {
-                Decision::Run(RunReason::ResultsModelChanged)
+                CellDecision::Run(RunReason::ResultsModelChanged)
             } else if state.config != cell.config_toml {
-                Decision::Run(RunReason::ConfigChanged)
+                CellDecision::Run(RunReason::ConfigChanged)
             } else {
-                Decision::Run(RunReason::CodeChanged)
+                CellDecision::Run(RunReason::CodeChanged)
             }
         }
         Some(Ok(state)) => match state.status {
             Status::Done if success_key(dir).as_deref() == Some(cell.key.as_str()) => {
-                Decision::SkipDone
+                CellDecision::SkipDone
             }
-            Status::Done | Status::Running => Decision::Run(RunReason::Interrupted),
-            Status::Failed if rerun.failed => Decision::Run(RunReason::FailedBefore),
-            Status::Failed => Decision::SkipFailed,
+            Status::Done | Status::Running => CellDecision::Run(RunReason::Interrupted),
+            Status::Failed if rerun.failed => CellDecision::Run(RunReason::FailedBefore),
+            Status::Failed => CellDecision::SkipFailed,
         },
     };
     if rerun.force {
-        Decision::Run(RunReason::Forced)
+        CellDecision::Run(RunReason::Forced)
     } else {
         decision
     }

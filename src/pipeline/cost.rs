@@ -21,7 +21,7 @@ use arrow_array::{Array, Float64Array, UInt32Array, UInt64Array};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde::{Deserialize, Serialize};
 
-use super::cell::{partition, Cell, Decision, SUCCESS_FILE};
+use super::cell::{partition, Cell, CellDecision, SUCCESS_FILE};
 use super::spec::Plan;
 use super::vocabulary::{Algo, Experiment};
 use super::PipelineError;
@@ -262,7 +262,7 @@ impl Projection {
 /// Projects the cells of `plan` that `decisions` would run.
 pub fn project(
     plan: &Plan,
-    decisions: &[Decision],
+    decisions: &[CellDecision],
     owned: impl Fn(usize) -> bool,
     costs: &StepCosts,
     jobs: usize,

@@ -125,7 +125,7 @@ pub fn export(cell_dir: &Path, line: Option<&Path>) -> Result<Artifact, ExportEr
     if !ssa.leaf_value.is_none() {
         return Err(err(
             &state_path,
-            "ssa.tree.leaf_value: a controller file carries no DP value function to look ahead \
+            "ssa.tree_leaf_value: a controller file carries no DP value function to look ahead \
              with; export a cell without it"
                 .to_string(),
         ));

@@ -43,7 +43,7 @@ pub mod run;
 
 pub mod report;
 
-pub use cell::{Cell, CellConfig, Decision, Rerun};
+pub use cell::{Cell, CellConfig, CellDecision, Rerun};
 pub use error::PipelineError;
 pub use run::{run_plan, Outcome, RunOptions, Shard};
 pub use spec::Plan;

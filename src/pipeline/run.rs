@@ -17,7 +17,7 @@ use rand_core::SeedableRng;
 use rayon::prelude::*;
 
 use super::cell::{
-    decide, Cell, CellState, Decision, Rerun, Status, CODE_VERSION, RESULTS_MODEL_VERSION,
+    decide, Cell, CellDecision, CellState, Rerun, Status, CODE_VERSION, RESULTS_MODEL_VERSION,
     SUCCESS_FILE,
 };
 use super::cost::{project, Projection, StepCosts};
@@ -120,7 +120,7 @@ impl RunOptions<'_> {
 /// How one cell ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Outcome {
-    Skipped(Decision),
+    Skipped(CellDecision),
     Done,
     Failed(String),
     Interrupted,
@@ -131,7 +131,7 @@ pub enum Outcome {
 }
 
 /// Each cell's decision under `rerun`, in plan order, with its folder.
-pub fn decisions(plan: &Plan, results: &Path, rerun: Rerun) -> Vec<(PathBuf, Decision)> {
+pub fn decisions(plan: &Plan, results: &Path, rerun: Rerun) -> Vec<(PathBuf, CellDecision)> {
     plan.cells
         .iter()
         .map(|cell| {
@@ -152,7 +152,7 @@ pub fn projection(
     costs: &StepCosts,
     jobs: usize,
 ) -> Result<Projection, PipelineError> {
-    let decided: Vec<Decision> = decisions(plan, results, rerun)
+    let decided: Vec<CellDecision> = decisions(plan, results, rerun)
         .into_iter()
         .map(|(_, d)| d)
         .collect();

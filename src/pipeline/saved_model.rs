@@ -14,8 +14,8 @@ use rand_core::SeedableRng;
 use super::cell::{Cell, CODE_VERSION};
 use crate::nn::checkpoint::TensorStore;
 use crate::nn::{Mlp, MlpSpec};
+use crate::observation::ObsNormalizer;
 use crate::results::write_bytes_atomic;
-use crate::ssa::training::ObsNormalizer;
 
 /// A learned cell's model, next to its tables.
 pub const MODEL_FILE: &str = "model.safetensors";

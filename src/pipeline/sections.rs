@@ -22,7 +22,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::vocabulary::{protected, Algo, Variant};
-pub use crate::agents::settings::{DdpgSettings, Noise, SacSettings};
+pub use crate::agents::settings::{DdpgSettings, NoiseKind, SacSettings};
 use crate::agents::{DdpgConfig, SacConfig};
 use crate::nn::Backend;
 pub(super) use crate::settings::{problem, Checked, Problem};

@@ -114,11 +114,21 @@ impl Verdict {
     pub fn is_safe(self) -> bool {
         self == Verdict::Safe
     }
+
+    /// The verdict's name in the interventions table: `violates`, `overspeed`, `leaves-w`, `safe`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Violates { .. } => "violates",
+            Verdict::Overspeed => "overspeed",
+            Verdict::LeavesW => "leaves-w",
+            Verdict::Safe => "safe",
+        }
+    }
 }
 
 /// One checked action: the environment's step, its labels, the successor and the verdict.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Checked {
+pub struct CheckedStep {
     pub step: Step,
     pub labels: Labels,
     pub next: ShieldState,
@@ -144,6 +154,14 @@ pub struct Intervention {
     /// `|A'|`.
     pub n_safe: usize,
     pub chosen_action: f64,
+}
+
+impl Intervention {
+    /// Why the action was replaced, as the interventions table records it: the verdict and the
+    /// clause (`violates: <clause>`, ...).
+    pub fn reason(&self) -> String {
+        format!("{}: {}", self.verdict.as_str(), self.clause_text)
+    }
 }
 
 impl fmt::Display for Intervention {
@@ -173,9 +191,9 @@ impl fmt::Display for Intervention {
 
 /// `lambda_S`'s output and the step it took.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Decision {
+pub struct Shielded {
     pub action: f64,
-    pub checked: Checked,
+    pub checked: CheckedStep,
     pub intervention: Option<Intervention>,
 }
 
@@ -308,7 +326,7 @@ impl Shield {
 
     /// Checks one action: the environment's step, the monitor, and `W`.
     #[inline]
-    pub fn check(&self, s: &ShieldState, a: f64) -> Result<Checked, EnvError> {
+    pub fn check(&self, s: &ShieldState, a: f64) -> Result<CheckedStep, EnvError> {
         let step = self.env.transition(&s.env, a)?;
         let labels = self.labels(&step);
         let q = self.monitor.step(s.q, labels);
@@ -325,7 +343,7 @@ impl Shield {
         } else {
             Verdict::Safe
         };
-        Ok(Checked {
+        Ok(CheckedStep {
             step,
             labels,
             next,
@@ -361,10 +379,10 @@ impl Shield {
     /// `lambda_S(g, l, a)` (`eq:lambdafun`): `a` if its successor is in `W`, else a safe `a'` from
     /// `A'`; the chosen step (`delta_S`: its `next` is the shielded successor) is returned with the
     /// intervention record, if any.
-    pub fn decide(&self, s: &ShieldState, a: f64) -> Result<Decision, ShieldError> {
+    pub fn decide(&self, s: &ShieldState, a: f64) -> Result<Shielded, ShieldError> {
         let checked = self.check(s, a)?;
         if checked.verdict.is_safe() {
-            return Ok(Decision {
+            return Ok(Shielded {
                 action: a,
                 checked,
                 intervention: None,
@@ -401,7 +419,7 @@ impl Shield {
             n_safe: safe.len(),
             chosen_action: chosen,
         };
-        Ok(Decision {
+        Ok(Shielded {
             action: chosen,
             checked: replacement,
             intervention: Some(intervention),

@@ -19,14 +19,15 @@ use super::phases::{Phase, PhaseTimes};
 use super::proposers::{execution_search, AgentProposer, DeployedPolicy, DeployedProposer};
 use super::protection::{Loop, Protected};
 use super::records::{
-    EpisodeResult, FreshEpisodeCheck, ImitationStatus, LearningStats, PolicyKind, SsaRun,
+    EpisodeResult, FreshEpisodeCheck, ImitationStatus, LearningStats, PolicyChoice, SsaRun,
     StepDetail,
 };
 use super::searching_tree::SearchConfig;
-use super::training::{TrainingError, OBS_DIM};
+use super::training::TrainingError;
 use super::{DemoRun, SsaConfig, SsaError, Variant};
 use crate::agents::{Agent, Experience};
 use crate::nn::MlpCache;
+use crate::observation::OBS_DIM;
 use crate::shield::{Shield, ShieldState};
 
 /// Runs Algorithm 2: `config.training.episodes` training episodes, then the execution episodes.
@@ -342,7 +343,7 @@ impl<'a> Trainer<'a> {
             let check = phases.time(Phase::DeploymentCheck, || self.check_deployment());
             ep.result.imitation = Some(ImitationStatus::new(&check, self.d_hat.len()));
             if check.deploy {
-                ep.result.deployed = PolicyKind::MuHat;
+                ep.result.deployed = PolicyChoice::MuHat;
             }
             self.last_check = Some(check);
         }
@@ -584,7 +585,7 @@ mod tests {
         );
         for e in &ssa.training {
             let status = e.imitation.unwrap();
-            assert_eq!(e.deployed == PolicyKind::MuHat, status.deployable);
+            assert_eq!(e.deployed == PolicyChoice::MuHat, status.deployable);
             assert!(status.mu_hat_error.is_finite() && status.actor_error.is_finite());
         }
         // SAC's samples differ from its deterministic action: the kept trajectories have a floor.
@@ -602,14 +603,14 @@ mod tests {
         assert_eq!(check.errors.mu_hat.len(), 4);
         assert_eq!(check.max_error, Some(last.mu_hat_error));
         let executed = ssa.execution[0].deployed;
-        assert_eq!(executed == PolicyKind::MuHat, ssa.imitation_deployed);
+        assert_eq!(executed == PolicyChoice::MuHat, ssa.imitation_deployed);
         let shielded = go(Variant::Shield);
         assert!(shielded.imitation.is_none());
         assert!(shielded
             .training
             .iter()
             .chain(&shielded.execution)
-            .all(|e| e.imitation.is_none() && e.deployed == PolicyKind::Actor));
+            .all(|e| e.imitation.is_none() && e.deployed == PolicyChoice::Actor));
     }
 
     /// `demonstration`: the safe DP profile, driven behind the shield, is in D-hat before the

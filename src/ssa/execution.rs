@@ -9,7 +9,7 @@ use super::mu_hat::MlpActor;
 use super::phases::{Phase, PhaseTimes};
 use super::proposers::{DeployedPolicy, DeployedProposer};
 use super::protection::Loop;
-use super::records::{EpisodeResult, FreshEpisode, FreshEpisodeCheck, PolicyKind, StepDetail};
+use super::records::{EpisodeResult, FreshEpisode, FreshEpisodeCheck, PolicyChoice, StepDetail};
 use super::searching_tree::SearchConfig;
 use super::SsaError;
 use crate::agents::Agent;
@@ -50,8 +50,8 @@ fn execute(
 ) -> Result<EpisodeResult, SsaError> {
     let mut result = EpisodeResult::new(false, episode);
     result.deployed = match deployed.policy {
-        DeployedPolicy::Actor(_) | DeployedPolicy::SquashedMean(_) => PolicyKind::Actor,
-        DeployedPolicy::MuHat(_) => PolicyKind::MuHat,
+        DeployedPolicy::Actor(_) | DeployedPolicy::SquashedMean(_) => PolicyChoice::Actor,
+        DeployedPolicy::MuHat(_) => PolicyChoice::MuHat,
     };
     let mut s = lp.shield.initial_state();
     let mut t = 0u64;

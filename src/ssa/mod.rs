@@ -64,8 +64,8 @@ pub use phases::PhaseTimes;
 pub use proposers::{execution_search, AgentProposer, DeployedPolicy, DeployedProposer};
 use protection::Loop;
 pub use records::{
-    intervention_reason, EpisodeResult, FreshEpisode, FreshEpisodeCheck, ImitationStatus,
-    InterventionDetail, LearningStats, PolicyKind, SsaRun, StepDetail,
+    EpisodeResult, FreshEpisode, FreshEpisodeCheck, ImitationStatus, InterventionDetail,
+    LearningStats, PolicyChoice, SsaRun, StepDetail,
 };
 
 /// Which protection runs between the policy and the environment (the paper's three columns).

@@ -7,9 +7,9 @@
 use ndarray::Array2;
 
 use super::searching_tree::{Proposer, SafetyOracle, SearchConfig, SearchParams};
-use super::training::ObsNormalizer;
 use crate::agents::Agent;
 use crate::nn::{Mlp, MlpCache};
+use crate::observation::ObsNormalizer;
 use crate::shield::{MonitorState, Shield};
 use crate::sim::env::{EnvState, Step};
 

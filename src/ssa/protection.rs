@@ -7,10 +7,10 @@
 use rand_chacha::ChaCha8Rng;
 
 use super::phases::{Phase, PhaseTimes};
-use super::records::{intervention_reason, InterventionDetail};
+use super::records::InterventionDetail;
 use super::searching_tree::{search, LeafValue, Proposer, SearchConfig, SearchRequest};
-use super::training::ObsNormalizer;
 use super::{SsaConfig, SsaError, Variant};
+use crate::observation::ObsNormalizer;
 use crate::shield::{Shield, ShieldState};
 use crate::sim::env::TrainEnv;
 
@@ -112,7 +112,7 @@ impl<'a> Loop<'a> {
                 vel_mps: s.env.vel_mps,
                 proposed,
                 executed,
-                reason: intervention_reason(&record),
+                reason: record.reason(),
             }),
         })
     }

@@ -6,7 +6,6 @@
 use super::additional_actor::DeploymentCheck;
 use super::phases::PhaseTimes;
 use crate::nn::Mlp;
-use crate::shield::{Intervention, Verdict};
 use crate::sim::env::{EnvState, Step};
 use crate::sim::episode::EpisodeSummary;
 
@@ -48,7 +47,7 @@ pub struct EpisodeResult {
     pub interventions: Vec<InterventionDetail>,
     /// Execution: the policy that proposed the actions. Training: the policy the deployment
     /// check picks after this episode (the exploring actor acted either way).
-    pub deployed: PolicyKind,
+    pub deployed: PolicyChoice,
     /// `ssa` training: the deployment check after this episode; `None` otherwise.
     pub imitation: Option<ImitationStatus>,
     /// Training: what the agent's updates did during the episode; `None` in execution.
@@ -107,18 +106,18 @@ impl LearningStats {
 
 /// Which policy is (or would be) deployed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PolicyKind {
+pub enum PolicyChoice {
     /// The agent's deterministic action.
     Actor,
     /// The additional actor mu-hat.
     MuHat,
 }
 
-impl PolicyKind {
+impl PolicyChoice {
     pub fn as_str(self) -> &'static str {
         match self {
-            PolicyKind::Actor => "actor",
-            PolicyKind::MuHat => "mu-hat",
+            PolicyChoice::Actor => "actor",
+            PolicyChoice::MuHat => "mu-hat",
         }
     }
 }
@@ -160,7 +159,7 @@ impl EpisodeResult {
             protects: 0,
             steps: Vec::new(),
             interventions: Vec::new(),
-            deployed: PolicyKind::Actor,
+            deployed: PolicyChoice::Actor,
             imitation: None,
             learning: None,
         }
@@ -205,17 +204,6 @@ pub struct SsaRun {
     /// Where the training and execution wall times went.
     pub training_phases: PhaseTimes,
     pub execution_phases: PhaseTimes,
-}
-
-/// An intervention's reason as the interventions table records it: `violates: <clause>`, ...
-pub fn intervention_reason(i: &Intervention) -> String {
-    let why = match i.verdict {
-        Verdict::Violates { .. } => "violates",
-        Verdict::Overspeed => "overspeed",
-        Verdict::LeavesW => "leaves-w",
-        Verdict::Safe => "safe",
-    };
-    format!("{why}: {}", i.clause_text)
 }
 
 /// The out-of-sample confirmation of a passed deployment check

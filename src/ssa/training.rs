@@ -1,15 +1,7 @@
-//! Algorithm 2's training-loop settings and the agent's observation.
-//!
-//! Observation: the agent sees the paper's state (loc, vel, time) (`eq:stateset`)
-//! normalised to order 1 by [`ObsNormalizer`]: `loc / section length`, `vel / highest static
-//! limit on the section`, `time / scheduled running time`. It is the only place an
-//! [`EnvState`] becomes the agent's input, so agents, networks and checkpoints stay independent
-//! of the line.
+//! Algorithm 2's training-loop settings (the agent's observation is [`crate::observation`]).
 
-use crate::sim::env::{EnvError, EnvState, TrainEnv};
-
-/// The length of the agent's observation vector: (loc, vel, time).
-pub const OBS_DIM: usize = 3;
+use crate::observation::OBS_DIM;
+use crate::sim::env::EnvError;
 
 /// Training-loop settings; `Default` is the paper's (`table1`) where it gives a value.
 #[derive(Debug, Clone, PartialEq)]
@@ -70,35 +62,5 @@ impl TrainingConfig {
             );
         }
         Ok(())
-    }
-}
-
-/// Maps an [`EnvState`] to the agent's observation (see the module doc).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ObsNormalizer {
-    pub length_m: f64,
-    pub max_limit_mps: f64,
-    pub scheduled_time_s: f64,
-}
-
-impl ObsNormalizer {
-    pub fn new(env: &TrainEnv) -> ObsNormalizer {
-        let max_limit_mps = (0..env.n_steps())
-            .map(|k| env.step_limit_mps(k))
-            .fold(0.0, f64::max);
-        ObsNormalizer {
-            length_m: env.length_m(),
-            max_limit_mps,
-            scheduled_time_s: env.scheduled_time_s(),
-        }
-    }
-
-    pub fn observe(&self, s: &EnvState) -> [f32; OBS_DIM] {
-        let [loc, vel, time] = s.observation();
-        [
-            (loc / self.length_m) as f32,
-            (vel / self.max_limit_mps) as f32,
-            (time / self.scheduled_time_s) as f32,
-        ]
     }
 }

@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 const LAYERS: &[&str] = &[
     "settings",
     "fixtures",
+    "observation",
     "shield",
     "baselines",
     "agents",

@@ -42,7 +42,7 @@ fn cruising(shield: &Shield, step: u32, kmh: f64) -> ShieldState {
 fn brake_then_traction(
     shield: &Shield,
     kmh: f64,
-) -> (ssa_drl::sim::env::Step, ssa_drl::shield::Decision) {
+) -> (ssa_drl::sim::env::Step, ssa_drl::shield::Shielded) {
     let s = cruising(shield, 131, kmh);
     let braked = shield.decide(&s, -1.0).unwrap();
     assert!(

@@ -5,8 +5,9 @@
 //! with `ssa-drl report results/reference/<run> --tables figures/reference/<run>/tables
 //! --figures figures/reference/<run>` and commit the result.
 //!
-//! By default only the paper campaign (`results/reference/paper/`) is rebuilt; set
-//! `SSA_DRL_REFERENCE_RUNS=all` (as `.ci/run` does) to rebuild every committed run.
+//! By default only the paper campaign (`results/reference/paper/`) is rebuilt;
+//! `SSA_DRL_REFERENCE_RUNS=others` rebuilds the other committed runs (`.ci/run` runs it after the
+//! plain `cargo test`), `all` every run.
 
 use crate::pipeline_support;
 
@@ -50,21 +51,27 @@ fn collect_runs(dir: &Path, runs: &mut Vec<PathBuf>) {
     }
 }
 
-/// The environment variable that widens the check from the paper campaign to every run.
-const ALL_RUNS: &str = "SSA_DRL_REFERENCE_RUNS";
+/// The environment variable that picks the runs: unset, the paper campaign; `others`, every
+/// other committed run (`.ci/run` sets it after a plain `cargo test`); `all`, every run.
+const RUNS: &str = "SSA_DRL_REFERENCE_RUNS";
 
-/// The paper campaign, or every committed run where `SSA_DRL_REFERENCE_RUNS=all`.
 fn runs_to_rebuild() -> Vec<PathBuf> {
-    let runs = committed_runs();
-    if std::env::var(ALL_RUNS).is_ok_and(|v| v == "all") {
-        return runs;
-    }
     let paper = Path::new(ROOT).join("results/reference/paper");
+    let runs = committed_runs();
+    let wanted = std::env::var(RUNS).unwrap_or_default();
+    let keep = |r: &PathBuf| match wanted.as_str() {
+        "all" => true,
+        "others" => *r != paper,
+        "" => *r == paper,
+        other => panic!("{RUNS}={other}: expected all, others or nothing"),
+    };
+    let chosen: Vec<PathBuf> = runs.iter().filter(|r| keep(r)).cloned().collect();
     eprintln!(
-        "rebuilding results/reference/paper only ({} other committed runs: {ALL_RUNS}=all)",
-        runs.len().saturating_sub(1)
+        "rebuilding {} of {} committed runs ({RUNS}={wanted:?})",
+        chosen.len(),
+        runs.len()
     );
-    runs.into_iter().filter(|r| *r == paper).collect()
+    chosen
 }
 
 #[test]

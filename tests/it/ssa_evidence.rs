@@ -26,7 +26,7 @@ use ssa_drl::sim::env::{EnvConfig, TrainEnv};
 use ssa_drl::sim::line::Line;
 use ssa_drl::ssa::additional_actor::{ImitationConfig, ImitationParams};
 use ssa_drl::ssa::training::TrainingConfig;
-use ssa_drl::ssa::{run, PolicyKind, SsaConfig, SsaRun, Variant};
+use ssa_drl::ssa::{run, PolicyChoice, SsaConfig, SsaRun, Variant};
 
 const HIDDEN: [usize; 2] = [64, 64];
 /// The seed of the fast safety tests (the claim test uses every seed of [`CLAIM_SEEDS`]).
@@ -139,7 +139,7 @@ fn deployable_from(run: &SsaRun) -> Option<u32> {
     let last_failure = run
         .training
         .iter()
-        .rposition(|e| e.deployed != PolicyKind::MuHat);
+        .rposition(|e| e.deployed != PolicyChoice::MuHat);
     let first = last_failure.map_or(0, |i| i + 1);
     run.training.get(first).map(|e| e.episode)
 }
@@ -186,11 +186,17 @@ fn ssa_and_shield_never_overspeed_and_ssa_protects_less() {
                 if variant == Variant::Ssa {
                     // The additional actor does its job: it passed the check and executed.
                     assert!(r.imitation_deployed, "{section} {algo}: {:?}", r.imitation);
-                    assert!(r.execution.iter().all(|e| e.deployed == PolicyKind::MuHat));
+                    assert!(r
+                        .execution
+                        .iter()
+                        .all(|e| e.deployed == PolicyChoice::MuHat));
                     assert!(deployable_from(&r).is_some());
                 } else {
                     assert!(r.imitation.is_none());
-                    assert!(r.execution.iter().all(|e| e.deployed == PolicyKind::Actor));
+                    assert!(r
+                        .execution
+                        .iter()
+                        .all(|e| e.deployed == PolicyChoice::Actor));
                 }
                 protects.push(execution_protects(&r));
             }

@@ -30,10 +30,6 @@ pub mod network;
 #[cfg(feature = "tch")]
 pub mod tch_backend;
 
-/// The matrix multiply under the path the library's benchmarks name (`nn::gemm::gemm`).
-#[doc(hidden)]
-pub use kernels as gemm;
-
 pub use adam::{soft_update, Adam, AdamConfig};
 pub use mlp::{Activation, Dense, Mlp, MlpCache, MlpGrads, MlpSpec};
 pub use network::{Backend, Network};

@@ -10,11 +10,10 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use ssa_drl::shield::{Checked, Shield, ShieldConfig, ShieldState};
+use ssa_drl::observation::ObsNormalizer;
+use ssa_drl::shield::{CheckedStep, Shield, ShieldConfig, ShieldState};
 use ssa_drl::sim::env::{EnvConfig, TrainEnv};
 use ssa_drl::sim::line::Line;
-use ssa_drl::ssa::intervention_reason;
-use ssa_drl::ssa::training::ObsNormalizer;
 
 /// Gymnasium's step result: `(observation, reward, terminated, truncated, info)`.
 type StepResult<'py> = (Vec<f32>, f64, bool, bool, Bound<'py, PyDict>);
@@ -97,7 +96,7 @@ impl Simulator {
             match &decision.intervention {
                 Some(i) => {
                     let d = PyDict::new(py);
-                    d.set_item("reason", intervention_reason(i))?;
+                    d.set_item("reason", i.reason())?;
                     d.set_item("clause", &i.clause_text)?;
                     d.set_item("proposed_action", i.original_action)?;
                     d.set_item("executed_action", i.chosen_action)?;
@@ -155,7 +154,7 @@ fn state_info(info: &Bound<'_, PyDict>, s: &ShieldState) -> PyResult<()> {
     info.set_item("monitor_state", s.q.0)
 }
 
-fn step_info(info: &Bound<'_, PyDict>, c: &Checked, executed: f64) -> PyResult<()> {
+fn step_info(info: &Bound<'_, PyDict>, c: &CheckedStep, executed: f64) -> PyResult<()> {
     let s = &c.step;
     info.set_item("action", executed)?;
     info.set_item("mode", s.mode.as_str())?;

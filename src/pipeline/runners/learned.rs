@@ -29,6 +29,7 @@ use crate::baselines::optimal::{
     Solver, TimeLimit,
 };
 use crate::nn::{Activation, MlpSpec};
+use crate::observation::{ObsNormalizer, OBS_DIM};
 use crate::pipeline::cell::{Cell, CellConfig};
 use crate::pipeline::saved_model::{
     training_cell, SavedModel, TrainedModel, MODELS_DIR, MODEL_FILE,
@@ -40,7 +41,6 @@ use crate::sim::env::{EnvState, TrainEnv};
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
 use crate::ssa::searching_tree::LeafValue;
 use crate::ssa::settings::{Demonstration, DemonstrationExpert, TreeLeafValue};
-use crate::ssa::training::{ObsNormalizer, OBS_DIM};
 use crate::ssa::{DemoRun, Demonstrated, SsaConfig};
 
 /// SAC or DDPG in the cell's variant with the cell's hyperparameters ([`CellHyper`]; the

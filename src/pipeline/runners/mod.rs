@@ -71,7 +71,7 @@ pub struct EpisodeRow {
 /// after it (see [`crate::ssa::EpisodeResult::deployed`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EpisodePolicy {
-    pub deployed: crate::ssa::PolicyKind,
+    pub deployed: crate::ssa::PolicyChoice,
     pub imitation: Option<crate::ssa::ImitationStatus>,
     /// Training rows: the agent's learning diagnostics.
     pub learning: Option<crate::ssa::LearningStats>,
