@@ -5,8 +5,6 @@
 
 use crate::pipeline_support;
 
-use std::process::Command;
-
 use pipeline_support::*;
 
 const CHECK: &str = r#"
@@ -77,17 +75,8 @@ fn pyarrow_and_duckdb_read_the_results_tree() {
         cells * 3,
         env!("CARGO_PKG_VERSION")
     );
-    let out = Command::new("python3")
-        .args(["-c", CHECK, results.to_str().unwrap(), &expected])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("clients ok 8 cells"));
+    let out = python_ok(&["-c", CHECK, results.to_str().unwrap(), &expected]);
+    assert!(out.contains("clients ok 8 cells"));
 }
 
 /// Swept hyperparameters are hive partitions after `seed=`: pyarrow and DuckDB read them back as
@@ -121,15 +110,6 @@ fn pyarrow_and_duckdb_read_swept_keys_as_hive_partitions() {
     let results = dir.join("r");
     let summary = run_pipeline_ok(&pipeline, &results, &[]);
     assert!(summary.contains("4 cells"), "{summary}");
-    let out = Command::new("python3")
-        .args(["-c", SWEEP_CHECK, results.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("sweep partitions ok"));
+    let out = python_ok(&["-c", SWEEP_CHECK, results.to_str().unwrap()]);
+    assert!(out.contains("sweep partitions ok"));
 }

@@ -294,6 +294,15 @@ fn assert_all_readable(dir: &Path) {
     }
 }
 
+/// After an interrupted or drained run: the next run finishes the cells left (32 in all), to the
+/// rows one uninterrupted run with one job writes to `reference`.
+fn assert_the_next_run_completes(pipeline: &Path, results: &Path, reference: &Path) {
+    let rest = run_pipeline_ok(pipeline, results, &[]);
+    assert!(rest.contains("32 cells"), "{rest}");
+    run_pipeline_ok(pipeline, reference, &["--jobs", "1"]);
+    assert_eq!(deterministic_rows(results), deterministic_rows(reference));
+}
+
 #[test]
 fn sigkill_at_random_points_then_resume_equals_an_uninterrupted_run() {
     let dir = temp_dir("kill");
@@ -374,11 +383,7 @@ fn ctrl_c_stops_cleanly_and_the_next_run_finishes_the_rest() {
         assert!(summary.contains("interrupted"), "{summary}");
     }
     assert_all_readable(&results);
-    let rest = run_pipeline_ok(&pipeline, &results, &[]);
-    assert!(rest.contains("32 cells"), "{rest}");
-    let reference = dir.join("reference");
-    run_pipeline_ok(&pipeline, &reference, &["--jobs", "1"]);
-    assert_eq!(deterministic_rows(&results), deterministic_rows(&reference));
+    assert_the_next_run_completes(&pipeline, &results, &dir.join("reference"));
 }
 
 /// `--drain-after`: no cell starts after the drain time, the running ones finish (none is left
@@ -423,11 +428,7 @@ fn a_drained_run_finishes_what_it_started_and_the_next_run_the_rest() {
             state.display()
         );
     }
-    let rest = run_pipeline_ok(&pipeline, &results, &[]);
-    assert!(rest.contains("32 cells"), "{rest}");
-    let reference = dir.join("reference");
-    run_pipeline_ok(&pipeline, &reference, &["--jobs", "1"]);
-    assert_eq!(deterministic_rows(&results), deterministic_rows(&reference));
+    assert_the_next_run_completes(&pipeline, &results, &dir.join("reference"));
 }
 
 #[test]

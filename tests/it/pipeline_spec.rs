@@ -35,6 +35,12 @@ fn with(from: &str, to: &str) -> String {
     BASE.replacen(from, to, 1)
 }
 
+/// Each cell's results folder, relative to the results root, in the plan's order.
+fn partition_dirs(plan: &Plan) -> Vec<String> {
+    let dirs = plan.cells.iter().map(|c| c.config.partition_dir());
+    dirs.map(|d| d.display().to_string()).collect()
+}
+
 #[track_caller]
 fn rejects(text: &str, key: &str, problem: &str) {
     let err = parse(text).expect_err("the spec must be rejected");
@@ -48,11 +54,7 @@ fn the_base_case_is_valid_and_expands_the_grid() {
     let plan = parse(BASE).unwrap();
     assert_eq!(plan.name, "t");
     assert_eq!(plan.cells.len(), 2 * 2 * 2);
-    let dirs: Vec<String> = plan
-        .cells
-        .iter()
-        .map(|c| c.config.partition_dir().display().to_string())
-        .collect();
+    let dirs = partition_dirs(&plan);
     assert_eq!(
         dirs[0],
         "experiment=basic/algo=flat-out/variant=none/section=up-1/seed=1"
@@ -163,11 +165,7 @@ fn transfer_robustness_and_ablation_keys_are_validated() {
         "[transfer]\nsources = [\"up-8\", \"down-8\"]",
     ))
     .unwrap();
-    let dirs: Vec<String> = plan
-        .cells
-        .iter()
-        .map(|c| c.config.partition_dir().display().to_string())
-        .collect();
+    let dirs = partition_dirs(&plan);
     assert_eq!(
         dirs,
         [
@@ -824,11 +822,7 @@ fn sweeps_are_the_cartesian_product_with_the_grid() {
     // Per section: sac drl 2 (actor_lr), sac shield 2, sac ssa 2 x 2, ddpg drl 1, ddpg shield 1,
     // ddpg ssa 2 (tree_width), flat-out 1.
     assert_eq!(plan.cells.len(), 2 * (2 + 2 + 4 + 1 + 1 + 2 + 1));
-    let dirs: Vec<String> = plan
-        .cells
-        .iter()
-        .map(|c| c.config.partition_dir().display().to_string())
-        .collect();
+    let dirs = partition_dirs(&plan);
     let has = |d: &str| dirs.iter().any(|x| x == d);
     assert!(has("experiment=basic/algo=sac/variant=ssa/section=up-1/seed=1/sac_actor_lr=3e-05/ssa_tree_width=2"), "{dirs:#?}");
     // A cell that does not read a key shows its base value (here: the defaults).

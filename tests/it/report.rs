@@ -8,24 +8,18 @@
 
 use crate::pipeline_support;
 
+/// The report crate's test helpers (panicking readers, fixture counts), one file for both.
+#[path = "../../crates/ssa-drl-report/tests/common/mod.rs"]
+mod report_common;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float64Type, Int32Type};
 use pipeline_support::*;
+use report_common::{base_interventions, csv_row, get, png_size, FIGURES};
 use ssa_drl::results::{write_parquet_atomic, write_text_atomic, Columns};
-use ssa_drl_report::inspect;
-
-const FIGURES: [&str; 7] = [
-    "speedprofile",
-    "rewardcurve",
-    "protectcountsbox",
-    "protectcounts",
-    "time_distribution",
-    "robustness",
-    "adexp",
-];
 
 /// The figure exists as PNG (at least one 640 x 460 panel, not blank) and SVG (with text).
 fn assert_figure(dir: &Path, stem: &str) {
@@ -64,13 +58,8 @@ fn quick_pipeline_run_ends_with_its_report() {
         );
     }
     let figures = results.join("figures");
-    for figure in [
-        "speedprofile",
-        "rewardcurve",
-        "protectcountsbox",
-        "protectcounts",
-        "time_distribution",
-    ] {
+    // The quick pipeline runs no robustness or adexp experiment: all figures but those two.
+    for figure in &FIGURES[..5] {
         assert_figure(&figures, figure);
     }
 
@@ -151,14 +140,7 @@ const TRAINING: u32 = 12;
 const EXECUTION: u32 = 2;
 
 fn protect(variant: &str, phase: &str, episode: u32, seed: u64) -> u32 {
-    let base = match (variant, phase) {
-        ("shield", "training") => 25,
-        ("ssa", "training") => 9,
-        ("shield", _) => 14,
-        ("ssa", _) => 1,
-        _ => 0,
-    };
-    base + episode % 3 + seed as u32
+    base_interventions(variant, phase, [25, 9, 14, 1]) + episode % 3 + seed as u32
 }
 
 /// One cell folder with episodes, steps, timings and its state file.
@@ -373,21 +355,4 @@ fn every_figure_and_table_from_a_synthetic_tree() {
             .all(|l| l.starts_with("experiment") || l.ends_with(",done,0123456789ab,0.625")),
         "{cells}"
     );
-}
-
-fn png_size(path: &Path) -> (u32, u32) {
-    inspect::png_size(path).unwrap_or_else(|| panic!("{} is not a PNG", path.display()))
-}
-
-fn csv_row(file: &Path, first: &[&str]) -> Vec<(String, String)> {
-    inspect::csv_row(file, first).unwrap_or_else(|| {
-        let text = fs::read_to_string(file).unwrap_or_default();
-        panic!("no row {first:?} in {}:\n{text}", file.display())
-    })
-}
-
-fn get(row: &[(String, String)], column: &str) -> String {
-    inspect::value(row, column)
-        .unwrap_or_else(|| panic!("no column {column} in {row:?}"))
-        .to_string()
 }

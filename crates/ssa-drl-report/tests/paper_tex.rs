@@ -144,27 +144,18 @@ fn data_file_matches_the_papers_tables_and_text() {
     for (cells, row) in t4.iter().zip(&p.table4.rows) {
         let s = &row.section;
         assert_eq!(number(&cells[2]), row.time_s, "{s} time");
-        assert_eq!(
-            pm(&cells[3]),
-            (row.sac.time_mean_s, row.sac.time_std_s),
-            "{s}"
-        );
-        assert_eq!(
-            pm(&cells[4]),
-            (row.ddpg.time_mean_s, row.ddpg.time_std_s),
-            "{s}"
-        );
         assert_eq!(number(&cells[5]), row.energy_kwh, "{s} energy");
-        assert_eq!(
-            pm(&cells[6]),
-            (row.sac.energy_mean_kwh, row.sac.energy_std_kwh),
-            "{s}"
-        );
-        assert_eq!(
-            pm(&cells[7]),
-            (row.ddpg.energy_mean_kwh, row.ddpg.energy_std_kwh),
-            "{s}"
-        );
+        // The mean +- std cells: SAC and DDPG time (3, 4), SAC and DDPG energy (6, 7).
+        let (sac, ddpg) = (&row.sac, &row.ddpg);
+        let spreads = [
+            (3, (sac.time_mean_s, sac.time_std_s)),
+            (4, (ddpg.time_mean_s, ddpg.time_std_s)),
+            (6, (sac.energy_mean_kwh, sac.energy_std_kwh)),
+            (7, (ddpg.energy_mean_kwh, ddpg.energy_std_kwh)),
+        ];
+        for (cell, want) in spreads {
+            assert_eq!(pm(&cells[cell]), want, "{s}");
+        }
         assert_eq!(number(&cells[8]), f64::from(row.sac.overspeed), "{s}");
         assert_eq!(number(&cells[9]), f64::from(row.ddpg.overspeed), "{s}");
     }

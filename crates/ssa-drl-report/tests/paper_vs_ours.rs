@@ -5,12 +5,15 @@
 //! shape while the action does not, and an additional-learner structure with another profile.
 //! Claims of experiments that are absent say "not run".
 
+mod common;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use common::{csv_row, get, PAPER_VS_OURS_TABLES, TABLE_FORMATS};
 use polars::prelude::*;
 use ssa_drl_report::compare::{time_limit, DOES_NOT_HOLD, HOLDS, NOT_RUN};
-use ssa_drl_report::{inspect, report, OptimumAt, OptimumValue, Options, SectionRef};
+use ssa_drl_report::{report, OptimumAt, OptimumValue, Options, SectionRef};
 
 const STEPS: usize = 40;
 const DX_M: f64 = 50.0;
@@ -252,19 +255,6 @@ fn tree(root: &Path) {
     }
 }
 
-fn csv_row(file: &Path, first: &[&str]) -> Vec<(String, String)> {
-    inspect::csv_row(file, first).unwrap_or_else(|| {
-        let text = fs::read_to_string(file).unwrap_or_default();
-        panic!("no row {first:?} in {}:\n{text}", file.display())
-    })
-}
-
-fn get(row: &[(String, String)], column: &str) -> String {
-    inspect::value(row, column)
-        .unwrap_or_else(|| panic!("no column {column} in {row:?}"))
-        .to_string()
-}
-
 #[test]
 fn paper_vs_ours_verdicts_on_a_tree_with_known_answers() {
     let dir = temp_dir("verdicts");
@@ -292,16 +282,8 @@ fn paper_vs_ours_verdicts_on_a_tree_with_known_answers() {
     }];
     let summary = report(&root, &options).unwrap();
     let tables = &options.tables_dir;
-    for name in [
-        "paper-vs-ours",
-        "paper-vs-ours-table4",
-        "paper-vs-ours-tablecompare",
-        "paper-vs-ours-table5",
-        "paper-vs-ours-robustness",
-        "paper-vs-ours-adexp",
-        "optimality-gap",
-    ] {
-        for ext in ["md", "tex", "csv"] {
+    for name in PAPER_VS_OURS_TABLES {
+        for ext in TABLE_FORMATS {
             assert!(
                 tables.join(format!("{name}.{ext}")).is_file(),
                 "{name}.{ext}: {:?}",

@@ -3,11 +3,15 @@
 //! robustness partitions, learner structures, transfer source). Values follow simple formulas so
 //! the tables can be checked against numbers computed here independently.
 
+mod common;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use common::{
+    base_interventions, csv_row, get, png_size, FIGURES, PAPER_VS_OURS_TABLES, TABLE_FORMATS,
+};
 use polars::prelude::*;
-use ssa_drl_report::inspect;
 use ssa_drl_report::{report, OptimumAt, OptimumValue, Options, Results, SectionRef};
 
 const STEPS: usize = 30;
@@ -30,13 +34,7 @@ fn write(dir: &Path, table: &str, mut df: DataFrame) {
 
 /// Interventions per episode: the shield intervenes most, SSA less, plain DRL never.
 fn interventions(variant: &str, phase: &str, episode: u32, seed: u64) -> u32 {
-    let base = match (variant, phase) {
-        ("shield", "training") => 30,
-        ("ssa", "training") => 12,
-        ("shield", _) => 20,
-        ("ssa", _) => 2,
-        _ => 0,
-    };
+    let base = u64::from(base_interventions(variant, phase, [30, 12, 20, 2]));
     (base + (episode % 4) as u64 + seed) as u32
 }
 
@@ -306,16 +304,8 @@ fn every_table_and_figure_from_a_synthetic_tree() {
     let summary = report(&root, &options).unwrap();
     assert!(summary.skipped.is_empty(), "{:?}", summary.skipped);
 
-    for stem in [
-        "speedprofile",
-        "rewardcurve",
-        "learningcurves",
-        "protectcountsbox",
-        "protectcounts",
-        "time_distribution",
-        "robustness",
-        "adexp",
-    ] {
+    // Every figure, and the learning curves the supervision column adds.
+    for stem in FIGURES.into_iter().chain(["learningcurves"]) {
         let png = options.figures_dir.join(format!("{stem}.png"));
         let svg = options.figures_dir.join(format!("{stem}.svg"));
         let (w, h) = png_size(&png);
@@ -330,20 +320,9 @@ fn every_table_and_figure_from_a_synthetic_tree() {
             "{stem}.svg"
         );
     }
-    for table in [
-        "table4",
-        "tablecompare",
-        "table5",
-        "cells",
-        "paper-vs-ours",
-        "paper-vs-ours-table4",
-        "paper-vs-ours-tablecompare",
-        "paper-vs-ours-table5",
-        "paper-vs-ours-robustness",
-        "paper-vs-ours-adexp",
-        "optimality-gap",
-    ] {
-        for ext in ["md", "tex", "csv"] {
+    let own = ["table4", "tablecompare", "table5", "cells"];
+    for table in own.into_iter().chain(PAPER_VS_OURS_TABLES) {
+        for ext in TABLE_FORMATS {
             assert!(
                 options.tables_dir.join(format!("{table}.{ext}")).is_file(),
                 "{table}.{ext}"
@@ -461,16 +440,8 @@ fn absent_kinds_are_skipped_with_a_note() {
     cell("basic", "flat-out", "none", "up-3", 1).write(&root, 0, false);
     let summary = report(&root, &Options::for_results(&root)).unwrap();
     let skipped = summary.skipped.join("\n");
-    for name in [
-        "tablecompare",
-        "table5",
-        "rewardcurve",
-        "protectcountsbox",
-        "protectcounts",
-        "time_distribution",
-        "robustness",
-        "adexp",
-    ] {
+    // Fixed policies only: every table and figure but table4 and the speed profile is skipped.
+    for name in ["tablecompare", "table5"].iter().chain(&FIGURES[1..]) {
         assert!(
             skipped.contains(&format!("{name}: skipped: ")),
             "{name} not skipped:\n{skipped}"
@@ -490,23 +461,6 @@ fn absent_kinds_are_skipped_with_a_note() {
         report(&dir.join("empty"), &Options::for_results(&root)),
         Err(ssa_drl_report::ReportError::Empty { .. })
     ));
-}
-
-fn png_size(path: &Path) -> (u32, u32) {
-    inspect::png_size(path).unwrap_or_else(|| panic!("{} is not a PNG", path.display()))
-}
-
-fn csv_row(file: &Path, first: &[&str]) -> Vec<(String, String)> {
-    inspect::csv_row(file, first).unwrap_or_else(|| {
-        let text = fs::read_to_string(file).unwrap_or_default();
-        panic!("no row {first:?} in {}:\n{text}", file.display())
-    })
-}
-
-fn get(row: &[(String, String)], column: &str) -> String {
-    inspect::value(row, column)
-        .unwrap_or_else(|| panic!("no column {column} in {row:?}"))
-        .to_string()
 }
 
 #[test]
