@@ -24,7 +24,7 @@ use super::records::{
 };
 use super::searching_tree::SearchConfig;
 use super::training::TrainingError;
-use super::{DemoRun, SsaConfig, SsaError, Variant};
+use super::{demonstration, SsaConfig, SsaError, Variant};
 use crate::agents::{Agent, Experience};
 use crate::nn::MlpCache;
 use crate::observation::OBS_DIM;
@@ -150,7 +150,7 @@ impl<'a> Trainer<'a> {
             return Ok(());
         };
         for run in &demo.runs {
-            if let Some(trajectory) = drive_demonstration(&self.lp, run)? {
+            if let Some(trajectory) = demonstration::drive(&self.lp, run)? {
                 if demo.kept {
                     self.d_hat.pin(trajectory);
                 } else {
@@ -434,29 +434,6 @@ impl<'a> Trainer<'a> {
     }
 }
 
-/// The episode number D-hat's demonstration trajectory carries (it precedes training).
-pub const DEMONSTRATION_EPISODE: u64 = u64::MAX;
-
-/// Drives `run.actions` from the start behind the shield (`lambda_S` replaces a rejected one):
-/// the demonstration D-hat is seeded with, if it reaches the stop. Each step's target (the
-/// executed action unless `run.targets` says otherwise) is both its action and its noise-free
-/// action: the demonstration's own noise floor is 0.
-fn drive_demonstration(lp: &Loop, run: &DemoRun) -> Result<Option<Trajectory>, SsaError> {
-    let mut trajectory = Trajectory::new(OBS_DIM, DEMONSTRATION_EPISODE);
-    let mut s = lp.shield.initial_state();
-    for (k, &proposed) in run.actions.iter().enumerate() {
-        if s.env.done {
-            break;
-        }
-        let obs = lp.norm.observe(&s.env);
-        let decision = lp.shield.decide(&s, proposed)?;
-        let target = run.targets.as_ref().map_or(decision.action, |t| t[k]) as f32;
-        trajectory.push(&obs, target, target, decision.checked.step.reward.total);
-        s = decision.checked.next;
-    }
-    Ok(s.env.done.then_some(trajectory))
-}
-
 /// The noise-free action of step `s` for D-hat's noise floor: the agent's deterministic action
 /// where the shield accepts it, else the executed safe action. No RNG is drawn, so recording it
 /// leaves the run unchanged.
@@ -483,7 +460,7 @@ mod tests {
     use crate::sim::line::Line;
     use crate::ssa::additional_actor::ImitationConfig;
     use crate::ssa::training::TrainingConfig;
-    use crate::ssa::Demonstrated;
+    use crate::ssa::{DemoRun, Demonstrated};
     use rand_core::SeedableRng;
 
     /// With a deterministic deployed policy and a deterministic look-ahead, every execution

@@ -46,6 +46,7 @@ use crate::ssa::training::{TrainingConfig, TrainingError};
 
 pub mod additional_actor;
 mod algorithm;
+pub mod demonstration;
 pub mod deployed;
 mod execution;
 mod mu_hat;
@@ -57,7 +58,8 @@ pub mod searching_tree;
 pub mod settings;
 pub mod training;
 
-pub use algorithm::{run, DEMONSTRATION_EPISODE};
+pub use algorithm::run;
+pub use demonstration::{DemoRun, Demonstrated, DEMONSTRATION_EPISODE};
 use execution::execute_episodes;
 pub use mu_hat::MlpActor;
 pub use phases::PhaseTimes;
@@ -127,33 +129,6 @@ pub struct SsaConfig {
     /// The searching tree's leaf value in training and execution (`ssa.tree_leaf_value`; not
     /// in the paper; `None`: `eq:treereturn` as written). The caller builds it.
     pub leaf_value: Option<Arc<dyn LeafValue>>,
-}
-
-/// A demonstration for D-hat: runs, each driven from the start behind the shield and offered
-/// to D-hat (a run given twice takes two places), or pinned there if `kept`: then no
-/// trajectory of the agent's displaces it, whatever the returns.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Demonstrated {
-    pub runs: Vec<DemoRun>,
-    pub kept: bool,
-}
-
-/// One demonstration run: the actions driven, and what mu-hat is to imitate at each step
-/// (`None`: the executed action; e.g. an expert's own action where noise was driven).
-#[derive(Debug, Clone, PartialEq)]
-pub struct DemoRun {
-    pub actions: Vec<f64>,
-    pub targets: Option<Vec<f64>>,
-}
-
-impl DemoRun {
-    /// Actions imitated as they are executed.
-    pub fn open_loop(actions: Vec<f64>) -> DemoRun {
-        DemoRun {
-            actions,
-            targets: None,
-        }
-    }
 }
 
 impl Default for SsaConfig {

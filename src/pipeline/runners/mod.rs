@@ -13,6 +13,7 @@
 //! ([`super::tables`]). A new algorithm joins by adding a runner and one arm to [`runner_for`].
 
 mod actor_cache;
+mod demonstration;
 mod fixed;
 mod learned;
 mod optimal;
