@@ -606,17 +606,17 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let lp = Loop::new(&shield, Variant::Ssa, &mut rng);
         let open_loop = DemoRun::open_loop(profile.actions.clone());
-        let driven = drive_demonstration(&lp, &open_loop).unwrap().unwrap();
+        let driven = demonstration::drive(&lp, &open_loop).unwrap().unwrap();
         assert_eq!(driven.len(), profile.actions.len());
         assert_eq!(driven.actions(), driven.noise_free());
         let half = DemoRun::open_loop(profile.actions[..profile.actions.len() / 2].to_vec());
-        assert!(drive_demonstration(&lp, &half).unwrap().is_none());
+        assert!(demonstration::drive(&lp, &half).unwrap().is_none());
         // Targets other than the executed actions are what the trajectory holds.
         let labelled = DemoRun {
             targets: Some(vec![0.5; profile.actions.len()]),
             ..open_loop
         };
-        let driven_labelled = drive_demonstration(&lp, &labelled).unwrap().unwrap();
+        let driven_labelled = demonstration::drive(&lp, &labelled).unwrap().unwrap();
         assert!(driven_labelled.actions().iter().all(|&a| a == 0.5));
 
         let go_in = |variant, demonstration, capacity| {

@@ -57,4 +57,3 @@ pub(super) fn drive(lp: &Loop, run: &DemoRun) -> Result<Option<Trajectory>, SsaE
     }
     Ok(s.env.done.then_some(trajectory))
 }
-

@@ -6,7 +6,7 @@
 //! module knows only how to solve them.
 
 use rand_chacha::ChaCha8Rng;
-use rand_core::{Rng, SeedableRng};
+use rand_core::SeedableRng;
 
 use super::{CellContext, RunnerError};
 use crate::agents::noise::standard_normal;
@@ -145,4 +145,3 @@ pub(super) fn spread_extra_s(copies: u32, spread_s: f64) -> Vec<f64> {
         .map(|i| spread_s * (2.0 * f64::from(i) / last - 1.0))
         .collect()
 }
-

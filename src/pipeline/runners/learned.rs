@@ -23,11 +23,9 @@ use super::{
     add_supervision, push_result, ssa_error, CellContext, CellRunner, CellTables, Phase,
     RunnerError, TimingRow,
 };
-use crate::agents::noise::standard_normal;
 use crate::agents::Agent;
 use crate::baselines::optimal::{
-    CostToGo, Feedback, Objective, OnTimeFeedback, OnTimePrice, OptimalConfig, OptimalError,
-    Solver, TimeLimit,
+    CostToGo, Objective, OptimalConfig, OptimalError, Solver, TimeLimit,
 };
 use crate::nn::{Activation, MlpSpec};
 use crate::observation::{ObsNormalizer, OBS_DIM};
@@ -41,8 +39,8 @@ use crate::shield::Shield;
 use crate::sim::env::{EnvState, TrainEnv};
 use crate::ssa::deployed::{execute_policy, Actions, Disturbance};
 use crate::ssa::searching_tree::LeafValue;
-use crate::ssa::settings::{Demonstration, DemonstrationExpert, TreeLeafValue};
-use crate::ssa::{DemoRun, Demonstrated, SsaConfig};
+use crate::ssa::settings::TreeLeafValue;
+use crate::ssa::SsaConfig;
 
 /// SAC or DDPG in the cell's variant with the cell's hyperparameters ([`CellHyper`]; the
 /// paper's defaults unless the pipeline overrides them). The warm-up is
@@ -423,6 +421,7 @@ pub(super) fn execute_trained(
 #[cfg(test)]
 mod tests {
     use super::super::demonstration::{dart_run, spread_extra_s, Expert};
+    use crate::baselines::optimal::OnTimePrice;
     use super::*;
     use crate::sim::line::Line;
 
