@@ -421,8 +421,8 @@ pub(super) fn execute_trained(
 #[cfg(test)]
 mod tests {
     use super::super::demonstration::{dart_run, spread_extra_s, Expert};
-    use crate::baselines::optimal::OnTimePrice;
     use super::*;
+    use crate::baselines::optimal::OnTimePrice;
     use crate::sim::line::Line;
 
     #[test]
