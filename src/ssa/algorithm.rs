@@ -207,17 +207,9 @@ impl<'a> Trainer<'a> {
             let choice = self.protect(&s, proposed, phases)?;
             let get_action_s = get_action.elapsed().as_secs_f64();
             // Execute a_sa and observe s', d and r.
-            let (checked, transition_s) =
-                phases.time_s(Phase::EnvStep, || self.lp.shield.check(&s, choice.executed));
-            let checked = checked?;
-            let detail = StepDetail {
-                state: s.env,
-                step: checked.step,
-                proposed,
-                protected: choice.executed != proposed,
-                get_action_s,
-                transition_s,
-            };
+            let (checked, detail) =
+                self.lp
+                    .execute(&s, proposed, choice.executed, get_action_s, phases)?;
             // D <- D ∪ (s, a, r, s', d); the step joins tr_j and the episode's records.
             let overspeed_ends = phases.time(Phase::Bookkeeping, || {
                 self.remember(&mut ep, &s, &obs, choice, detail)

@@ -9,7 +9,7 @@ use super::mu_hat::MlpActor;
 use super::phases::{Phase, PhaseTimes};
 use super::proposers::{DeployedPolicy, DeployedProposer};
 use super::protection::Loop;
-use super::records::{EpisodeResult, FreshEpisode, FreshEpisodeCheck, PolicyChoice, StepDetail};
+use super::records::{EpisodeResult, FreshEpisode, FreshEpisodeCheck, PolicyChoice};
 use super::searching_tree::SearchConfig;
 use super::SsaError;
 use crate::agents::Agent;
@@ -63,17 +63,7 @@ fn execute(
         });
         let choice = lp.protect(deployed, tree, &s, proposed, t, phases)?;
         let get_action_s = get_action.elapsed().as_secs_f64();
-        let (checked, transition_s) =
-            phases.time_s(Phase::EnvStep, || lp.shield.check(&s, choice.executed));
-        let checked = checked?;
-        let detail = StepDetail {
-            state: s.env,
-            step: checked.step,
-            proposed,
-            protected: choice.executed != proposed,
-            get_action_s,
-            transition_s,
-        };
+        let (checked, detail) = lp.execute(&s, proposed, choice.executed, get_action_s, phases)?;
         result.add_step(detail, choice.intervention, true);
         s = checked.next;
         t += 1;

@@ -7,11 +7,11 @@
 use rand_chacha::ChaCha8Rng;
 
 use super::phases::{Phase, PhaseTimes};
-use super::records::InterventionDetail;
+use super::records::{InterventionDetail, StepDetail};
 use super::searching_tree::{search, LeafValue, Proposer, SearchConfig, SearchRequest};
 use super::{SsaConfig, SsaError, Variant};
 use crate::observation::ObsNormalizer;
-use crate::shield::{Shield, ShieldState};
+use crate::shield::{CheckedStep, Shield, ShieldState};
 use crate::sim::env::TrainEnv;
 
 /// What the protection layer chose for one proposal.
@@ -40,6 +40,30 @@ pub(super) struct Loop<'a> {
 }
 
 impl<'a> Loop<'a> {
+    /// Executes the protected action from `s` ("execute a_sa, observe s', d and r") and records
+    /// the step: the same in training and execution episodes.
+    pub(super) fn execute(
+        &self,
+        s: &ShieldState,
+        proposed: f64,
+        executed: f64,
+        get_action_s: f64,
+        phases: &mut PhaseTimes,
+    ) -> Result<(CheckedStep, StepDetail), SsaError> {
+        let (checked, transition_s) =
+            phases.time_s(Phase::EnvStep, || self.shield.check(s, executed));
+        let checked = checked?;
+        let detail = StepDetail {
+            state: s.env,
+            step: checked.step,
+            proposed,
+            protected: executed != proposed,
+            get_action_s,
+            transition_s,
+        };
+        Ok((checked, detail))
+    }
+
     pub(super) fn new(shield: &'a Shield, variant: Variant, rng: &'a mut ChaCha8Rng) -> Loop<'a> {
         let env = shield.env();
         Loop {

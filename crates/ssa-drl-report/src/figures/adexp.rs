@@ -1,10 +1,10 @@
 //! `fig:Adexp`: speed profiles of the ablation experiment, one line per additional-learner
 //! structure of mu-hat (`learner` partition or column; the algorithm variant where it is absent).
 
-use super::render::{color, Corner, Panel};
+use super::render::color;
 use super::{
     distinct, execution_steps, first_trace, labelled_variants, limit_series, section_title,
-    speed_series, Figure,
+    speed_panel, speed_series, Figure,
 };
 use crate::load::filter_eq;
 use crate::tables::sections;
@@ -57,14 +57,10 @@ pub fn additional_learner(data: &Results) -> Result<Figure, ReportError> {
                 continue;
             }
             series.extend(limit);
-            panels.push(Panel::Lines {
-                title: format!("{} {lab}: additional learners", section_title(&section)),
-                x_label: "Position (m)".into(),
-                y_label: "Speed (km/h)".into(),
+            panels.push(speed_panel(
+                format!("{} {lab}: additional learners", section_title(&section)),
                 series,
-                bands: Vec::new(),
-                legend: Corner::LowerMiddle,
-            });
+            ));
         }
     }
     Ok(Ok((panels, 2)))

@@ -153,6 +153,18 @@ fn speed_series(label: String, color: RGBColor, t: &SpeedTrace) -> Series {
     }
 }
 
+/// A panel of speed over position (the speed-profile figures), legend at the lower middle.
+fn speed_panel(title: String, series: Vec<Series>) -> Panel {
+    Panel::Lines {
+        title,
+        x_label: "Position (m)".into(),
+        y_label: "Speed (km/h)".into(),
+        series,
+        bands: Vec::new(),
+        legend: Corner::LowerMiddle,
+    }
+}
+
 /// The figure, or `why` when no panel could be drawn.
 fn grid(panels: Vec<Panel>, cols: usize, why: &str) -> Figure {
     if panels.is_empty() {

@@ -1,10 +1,10 @@
 //! `fig:speedprofile`: per section of the basic experiment, the first execution episode of every
 //! algorithm variant against the static limit (and the shield's supervision curve when recorded).
 
-use super::render::{color, Corner, Panel, Series};
+use super::render::{color, Series};
 use super::{
-    execution_steps, first_trace, labelled_variants, limit_series, section_title, speed_series,
-    Figure,
+    execution_steps, first_trace, labelled_variants, limit_series, section_title, speed_panel,
+    speed_series, Figure,
 };
 use crate::load::filter_eq;
 use crate::tables::sections;
@@ -52,14 +52,10 @@ pub fn speed_profiles(data: &Results) -> Result<Figure, ReportError> {
         }
         series.extend(supervision);
         series.extend(limit);
-        panels.push(Panel::Lines {
-            title: format!("{}: speed profile", section_title(&section)),
-            x_label: "Position (m)".into(),
-            y_label: "Speed (km/h)".into(),
+        panels.push(speed_panel(
+            format!("{}: speed profile", section_title(&section)),
             series,
-            bands: Vec::new(),
-            legend: Corner::LowerMiddle,
-        });
+        ));
     }
     Ok(Ok((panels, 2)))
 }
